@@ -1,7 +1,8 @@
 """Image augmentations of RAD, DrQ and DrQ-v2, batched and driven by an explicit generator.
 
 Images are ``[B, C, H, W]`` with ``C = 3 * frame_stack`` (stacked RGB frames on the channel axis),
-float in [0, 255]; uint8 input (what the replay stores) is accepted and comes back float32.
+float in [0, 255]; uint8 input (what the replay stores) is accepted and comes back float32, except
+from the random shift, which keeps uint8 for the encoder to scale.
 Every random function draws its parameters from the ``generator`` it is given, never from the
 global RNG, one draw per batch element, and applies that sample's parameters to all of its stacked
 frames, so a seeded generator reproduces a batch exactly on CPU. Draws happen on the generator's
@@ -76,9 +77,10 @@ def _gather_crop(x: Tensor, top: Tensor, left: Tensor, out_h: int, out_w: int,
 
     Windows may reach past the image: ``outside="replicate"`` repeats the border pixel (a crop of
     the replicate-padded image, without building the padded copy), ``"zeros"`` reads zeros.
-    One gather over flattened pixels is the fastest of the crop formulations we timed on CPU
-    (unfold, two gathers, advanced indexing, a Python loop); on uint8 it moves a quarter of the
-    bytes, so callers crop before converting to float.
+    The window is gathered pixel by pixel from a channels-last view, so each pixel's channels
+    move together and the result comes out channels-last, the layout the encoder's convolutions
+    want; this beat a flattened-pixel gather, unfold, two gathers and a Python loop on CPU. It
+    keeps the input's dtype: on uint8 it moves a quarter of the bytes.
     """
     b, c, h, w = x.shape
     rows = top.view(b, 1) + torch.arange(out_h, device=x.device).view(1, out_h)
@@ -86,11 +88,10 @@ def _gather_crop(x: Tensor, top: Tensor, left: Tensor, out_h: int, out_w: int,
     if outside == "zeros":
         valid = (((rows >= 0) & (rows < h)).view(b, 1, out_h, 1)
                  & ((cols >= 0) & (cols < w)).view(b, 1, 1, out_w))
-    rows = rows.clamp(0, h - 1)
-    cols = cols.clamp(0, w - 1)
-    index = (rows.view(b, out_h, 1) * w + cols.view(b, 1, out_w)).view(b, 1, out_h * out_w)
-    out = x.reshape(b, c, h * w).gather(2, index.expand(b, c, out_h * out_w))
-    out = out.view(b, c, out_h, out_w)
+    rows = rows.clamp(0, h - 1).view(b, out_h, 1)
+    cols = cols.clamp(0, w - 1).view(b, 1, out_w)
+    batch = torch.arange(b, device=x.device).view(b, 1, 1)
+    out = x.permute(0, 2, 3, 1)[batch, rows, cols].permute(0, 3, 1, 2)  # [b, c, out_h, out_w]
     if outside == "zeros":
         out = out * valid.to(out.dtype)
     return out
@@ -119,11 +120,14 @@ def draw_shifts(batch: int, pad: int, generator: torch.Generator,
 
 
 def shift_by(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
-    """Crop ``x`` replicate-padded by ``pad`` at offsets ``shifts`` (dx, dy): the fast shift."""
+    """Crop ``x`` replicate-padded by ``pad`` at offsets ``shifts`` (dx, dy): the fast shift.
+
+    Unlike the rest of this module it keeps the input's dtype (uint8 frames stay uint8, in a
+    channels-last layout), so the encoder's one-pass scaling reads a quarter of the bytes.
+    """
     b, _, h, w = x.shape
     shifts = shifts.to(x.device)
-    out = _gather_crop(x, shifts[:, 1] - pad, shifts[:, 0] - pad, h, w, "replicate")
-    return _as_float(out)
+    return _gather_crop(x, shifts[:, 1] - pad, shifts[:, 0] - pad, h, w, "replicate")
 
 
 def shift_by_bilinear(x: Tensor, shifts: Tensor, pad: int) -> Tensor:

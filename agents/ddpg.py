@@ -113,7 +113,7 @@ class DrQv2Agent:
         batch: Batch = sampler.sample(cfg.batch_size)
         std = linear_schedule(cfg.stddev_schedule, agent_steps)
         obs, next_obs = batch.obs, batch.next_obs
-        if cfg.aug_pad > 0:  # shifting the uint8 frames moves a quarter of the bytes
+        if cfg.aug_pad > 0:  # uint8 in, uint8 out: the encoder scales in one pass
             obs = augment.random_shift(obs, cfg.aug_pad, self.learn_gen)
             next_obs = augment.random_shift(next_obs, cfg.aug_pad, self.learn_gen)
         with self._autocast():
@@ -150,7 +150,7 @@ class DrQv2Agent:
             qs = self.critic(h, a).float()
         loss = actor_loss(qs)
         self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward(inputs=list(self.actor.parameters()))  # the critic is only read
         self.actor_opt.step()
         return {"actor_loss": loss.item(), "actor_std": std}
 

@@ -42,8 +42,11 @@ def conv_out_size(size: int, strides: tuple[int, ...]) -> int:
 class PixelEncoder(nn.Module):
     """DrQ-v2's encoder: 4 conv layers of 32 3x3 filters (strides 2,1,1,1), ReLU, flattened.
 
-    Inputs are uint8 or float frames in [0, 255]; the /255 - 0.5 scaling is done here so the
-    replay can stay uint8. Kept in channels_last, the layout oneDNN's CPU convolutions prefer.
+    Inputs are uint8 or float frames in [0, 255]; the /255 - 0.5 scaling is done here, in one
+    pass, so the replay can stay uint8. Kept in channels_last, the layout oneDNN's CPU
+    convolutions prefer, and flattened in that (h, w, c) order, which costs no copy: the trunk
+    after it sees the official (c, h, w) features relabelled by a fixed permutation, an equal
+    model (its orthogonal init is permutation invariant and Adam is elementwise).
     """
 
     strides = (2, 1, 1, 1)
@@ -58,10 +61,12 @@ class PixelEncoder(nn.Module):
         self.convnet = nn.Sequential(*layers)
         side = conv_out_size(image_size, self.strides)
         self.repr_dim = filters * side * side
+        self.register_buffer("offset", torch.tensor(-0.5), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.float().div(255.0).sub(0.5).contiguous(memory_format=torch.channels_last)
-        return self.convnet(x).flatten(1)
+        x = torch.add(self.offset, obs, alpha=1.0 / 255.0)  # float32 whatever obs' dtype
+        x = x.contiguous(memory_format=torch.channels_last)
+        return self.convnet(x).permute(0, 2, 3, 1).flatten(1)
 
 
 class DDPGActor(nn.Module):

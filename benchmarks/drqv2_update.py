@@ -2,7 +2,9 @@
 and frames per hour of the whole loop (env, render, act, update).
 
 Variants measured in the same process, on the same replay:
-- ``fp32``: our update (channels_last encoder, integer-gather random shift).
+- ``fp32``: our update (channels_last encoder flattened without a copy, a uint8 integer-crop
+  random shift scaled in one pass, the actor's backward restricted to the actor).
+- ``fp32_encoder_only``: the encoder's share of it (two forwards, one backward), its floor.
 - ``fp32_official_layout``: the same maths the way the official code runs it (NCHW, the
   grid_sample shift), the baseline the speed goal is stated against.
 - ``bf16_autocast``: ours under bf16 autocast (AMX on recent Xeons, tensor cores on GPUs).
@@ -10,7 +12,10 @@ Variants measured in the same process, on the same replay:
 
 from __future__ import annotations
 
+import contextlib
+import statistics
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -33,31 +38,77 @@ def _replay(n: int, size: int, action_dim: int, device: str) -> Replay:
     return r
 
 
-def time_update(cfg: DrQv2Config, replay: Replay, repeats: int, official_layout: bool = False) -> float:
-    agent = DrQv2Agent((9, 84, 84), 1, cfg, seed=0)
-    if official_layout:
-        agent.encoder.to(memory_format=torch.contiguous_format)
-        bilinear = augment.random_shift_bilinear
-        import agents.ddpg as ddpg
+@contextlib.contextmanager
+def official_layout(agent: DrQv2Agent):
+    """Run ``agent`` the way the official code does: NCHW encoder, grid_sample shift on floats,
+    (c, h, w) flattening, and the actor's backward through the critic's parameters too."""
+    import agents.ddpg as ddpg
 
-        saved = ddpg.augment.random_shift
-        ddpg.augment.random_shift = bilinear
-        enc_forward = agent.encoder.forward
-        agent.encoder.forward = lambda obs: agent.encoder.convnet(obs.float().div(255.0).sub(0.5)).flatten(1)
+    saved_shift, saved_forward, saved_actor = ddpg.augment.random_shift, agent.encoder.forward, agent.update_actor
+    agent.encoder.to(memory_format=torch.contiguous_format)
+    ddpg.augment.random_shift = augment.random_shift_bilinear
+    agent.encoder.forward = lambda obs: agent.encoder.convnet(obs.float().div(255.0).sub(0.5)).flatten(1)
+
+    def update_actor(h, std):
+        mu = agent.actor(h)
+        loss = ddpg.actor_loss(agent.critic(h, ddpg.truncated_normal_sample(mu, std, agent.cfg.stddev_clip,
+                                                                            agent.learn_gen)))
+        agent.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        agent.actor_opt.step()
+        return {"actor_loss": loss.item()}
+
+    agent.update_actor = update_actor
     try:
-        agent.update(replay, 2)  # warm-up (allocator, oneDNN primitive cache)
-        if cfg.device.startswith("cuda"):
-            torch.cuda.synchronize()
-        t = time.perf_counter()
-        for i in range(repeats):
-            agent.update(replay, 2 * (i + 2))
-        if cfg.device.startswith("cuda"):
-            torch.cuda.synchronize()
-        return (time.perf_counter() - t) / repeats
+        yield agent
     finally:
-        if official_layout:
-            ddpg.augment.random_shift = saved
-            agent.encoder.forward = enc_forward
+        ddpg.augment.random_shift, agent.encoder.forward, agent.update_actor = saved_shift, saved_forward, saved_actor
+        agent.encoder.to(memory_format=torch.channels_last)
+
+
+def time_updates(replay: Replay, device: str, rounds: int, repeats: int) -> dict[str, list[float]]:
+    """Seconds per update of each variant, in interleaved rounds so a noisy CPU slows them alike."""
+    base = DrQv2Config(device=device)
+    variants = {"fp32": (base, False), "fp32_official_layout": (base, True),
+                "bf16_autocast": (replace(base, autocast_bf16=True), False)}
+    agents = {name: DrQv2Agent((9, 84, 84), 1, cfg, seed=0) for name, (cfg, _) in variants.items()}
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    step = 2
+    for r in range(rounds + 1):  # round 0 warms up (allocator, oneDNN primitive cache)
+        for name, agent in agents.items():
+            with official_layout(agent) if variants[name][1] else contextlib.nullcontext():
+                _sync(device)
+                t = time.perf_counter()
+                for _ in range(1 if r == 0 else repeats):
+                    agent.update(replay, step)
+                    step += 2
+                _sync(device)
+            if r > 0:
+                times[name].append((time.perf_counter() - t) / repeats)
+    return times
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def time_encoder(replay: Replay, repeats: int) -> float:
+    """The update's floor: its encoder work alone (obs forward and backward, next_obs forward)."""
+    enc = DrQv2Agent((9, 84, 84), 1, DrQv2Config(device=replay.device.type), seed=0).encoder
+    gen = torch.Generator(device=replay.device).manual_seed(0)
+
+    def once() -> None:
+        b = replay.sample(256)
+        enc(augment.random_shift(b.obs, 4, gen)).sum().backward()
+        with torch.no_grad():
+            enc(augment.random_shift(b.next_obs, 4, gen))
+
+    once()
+    t = time.perf_counter()
+    for _ in range(repeats):
+        once()
+    return (time.perf_counter() - t) / repeats
 
 
 def loop_frames_per_hour(device: str, agent_steps: int = 200) -> dict:
@@ -86,15 +137,14 @@ def loop_frames_per_hour(device: str, agent_steps: int = 200) -> dict:
             "note": "env + render (shadow_size 1024) + act + an update every 2 agent steps at batch 256"}
 
 
-def run(device: str = "cpu", repeats: int = 5) -> dict:
+def run(device: str = "cpu", rounds: int = 3, repeats: int = 2) -> dict:
     torch.manual_seed(0)
     replay = _replay(3000, 84, 1, device)
-    base = DrQv2Config(device=device)
-    out = {"device": device, "threads": torch.get_num_threads(), "batch": 256, "frames": "84x84x9"}
-    out["fp32_s_per_update"] = round(time_update(base, replay, repeats), 4)
-    out["fp32_official_layout_s_per_update"] = round(time_update(base, replay, max(2, repeats // 2), True), 4)
-    from dataclasses import replace
-
-    out["bf16_autocast_s_per_update"] = round(time_update(replace(base, autocast_bf16=True), replay, repeats), 4)
+    out = {"device": device, "threads": torch.get_num_threads(), "batch": 256, "frames": "84x84x9",
+           "rounds": rounds, "updates_per_round": repeats}
+    for name, ts in time_updates(replay, device, rounds, repeats).items():
+        out[f"{name}_s_per_update_min"] = round(min(ts), 4)
+        out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
+    out["fp32_encoder_only_s_per_update"] = round(time_encoder(replay, repeats), 4)
     out["loop"] = loop_frames_per_hour(device)
     return out

@@ -196,8 +196,10 @@ COMMANDS = {"list": cmd_list, "report": cmd_report, "doctor": cmd_doctor, "bench
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    from replications.host import keep_freed_memory
     from replications.runner import Interrupted
 
+    keep_freed_memory()
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__.split("\n")[0].strip("`"))
         print("usage: replicate list | PAPER [options] | report DIR [--against DIR] | doctor | bench NAME | nightly")

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from replications import checkpoint as ckpt
 from replications import provenance
+from replications.host import keep_freed_memory
 from replications.trainer import Diverged
 
 EVAL_COLUMNS = ["env_steps", "agent_steps", "updates", "return_mean", "return_std", "episodes", "wall_s"]
@@ -268,6 +269,7 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
     run_dir, state = prepare(spec)
     if state == "done":
         return "skipped"
+    keep_freed_memory()  # also in sweep workers that never pass through the CLI
     for p in ("done.json",):
         (run_dir / p).unlink(missing_ok=True)
     trainer = build_trainer(spec)

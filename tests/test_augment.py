@@ -72,13 +72,15 @@ def test_fast_shift_equals_official_bilinear_shift(size, pad):
     x = torch.randint(0, 256, (8, 6, size, size), dtype=torch.uint8, generator=gen(1))
     fast = A.random_shift(x, pad, gen(7))
     official = A.random_shift_bilinear(x, pad, gen(7))
-    assert fast.dtype == official.dtype == torch.float32
-    torch.testing.assert_close(fast, official, atol=SHIFT_ATOL, rtol=0)
+    # The fast shift keeps uint8 (the encoder scales it) and comes out channels-last.
+    assert fast.dtype == torch.uint8 and official.dtype == torch.float32
+    assert fast.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(fast.float(), official, atol=SHIFT_ATOL, rtol=0)
 
 
 def test_shift_non_square_matches_bilinear():
     x = torch.randint(0, 256, (4, 3, 10, 14), dtype=torch.uint8, generator=gen(2))
-    torch.testing.assert_close(A.random_shift(x, 3, gen(5)), A.random_shift_bilinear(x, 3, gen(5)),
+    torch.testing.assert_close(A.random_shift(x, 3, gen(5)).float(), A.random_shift_bilinear(x, 3, gen(5)),
                                atol=SHIFT_ATOL, rtol=0)
 
 
@@ -242,7 +244,8 @@ def test_every_augmentation_keeps_shape_dtype_range_and_is_pure(name):
     y = aug(x, gen(0))
     assert torch.equal(x, before)
     assert y.shape == (x.shape[0], x.shape[1], out_size, out_size)
-    assert y.dtype == torch.float32
+    assert y.dtype == (torch.uint8 if name == "shift" else torch.float32)  # the shift leaves scaling to the encoder
+    y = y.float()
     if name != "conv":  # RAD's random conv is unclipped by design
         assert y.min() >= 0 and y.max() <= 255
     yf = aug(x.float(), gen(0))

@@ -77,6 +77,38 @@ def test_encoder_learns_only_through_the_critic():
     assert seen and all(len(v) == 1 for v in seen.values())
 
 
+def test_encoder_features_are_the_official_ones_in_hwc_order():
+    """The copy-free flatten is the official (c, h, w) flatten under a fixed permutation."""
+    agent = tiny_agent()
+    x = torch.randint(0, 256, (2, 9, 24, 24), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
+    official = agent.encoder.convnet(x.float() / 255.0 - 0.5)  # [2, 32, h, w]
+    torch.testing.assert_close(agent.encoder(x), official.permute(0, 2, 3, 1).flatten(1))
+    torch.testing.assert_close(agent.encoder(x.float()), agent.encoder(x))  # uint8 or float frames
+
+
+def test_actor_step_reads_the_critic_without_touching_its_gradients():
+    """The actor's backward is restricted to the actor: the critic's gradients (from its own step)
+    are untouched, and the actor gets the gradient a full backward would give it."""
+    agent, replay = tiny_agent(), tiny_replay()
+    agent.update(replay, agent_steps=2)
+    h = agent.encoder(replay.sample(8).obs).detach()
+    critic_grads = [p.grad.clone() for p in agent.critic.parameters()]
+    agent.update_actor(h, 0.2)
+    assert all(torch.equal(g, p.grad) for g, p in zip(critic_grads, agent.critic.parameters()))
+
+    state = agent.learn_gen.get_state()
+
+    def actor_grads(**backward_kwargs):
+        agent.learn_gen.set_state(state)
+        agent.actor_opt.zero_grad(set_to_none=True)
+        a = truncated_normal_sample(agent.actor(h), 0.2, agent.cfg.stddev_clip, agent.learn_gen)
+        actor_loss(agent.critic(h, a)).backward(**backward_kwargs)
+        return [p.grad.clone() for p in agent.actor.parameters()]
+
+    for full, restricted in zip(actor_grads(), actor_grads(inputs=list(agent.actor.parameters()))):
+        torch.testing.assert_close(full, restricted)
+
+
 def test_update_every_two_steps_and_target_ema():
     agent = tiny_agent()
     replay = tiny_replay()
