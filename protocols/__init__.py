@@ -106,6 +106,9 @@ class Check:
     required: bool
     tiers: tuple[str, ...]
     threshold: float | None = None
+    threshold_column: str | None = None
+    """steps_to_threshold against a per-evaluation threshold read from this eval.csv column of
+    the same run (lidar: ``random_return_mean``, random rays under the same mapper)."""
     other_arm: str | None = None
     """For ordering/ratio checks: the arm compared against."""
     note: str = ""
@@ -330,15 +333,18 @@ def load(path: str | Path) -> Protocol:
             cr.fail("id", "duplicate check id")
         seen.add(cid)
         threshold = cr.get("threshold", (int, float), None)
-        if kind == "steps_to_threshold" and threshold is None:
-            cr.fail("threshold", "a steps_to_threshold check needs a threshold")
+        column = cr.get("threshold_column", str, None)
+        if column is not None and kind != "steps_to_threshold":
+            cr.fail("threshold_column", "only a steps_to_threshold check reads its threshold from a column")
+        if kind == "steps_to_threshold" and (threshold is None) == (column is None):
+            cr.fail("threshold", "a steps_to_threshold check needs a threshold or a threshold_column (one of them)")
         checks.append(Check(
             id=cid, kind=kind, arm=arm, task=task, metric=cr.get("metric", str),
             budget=cr.get("budget", int), statistic=stat,
             expected=Expected(float(ev), source, er.get("derivation", str, ""),
                               er.get("spread", (int, float), None), er.get("seeds", int, None)),
             band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),
-            tiers=ctiers, threshold=None if threshold is None else float(threshold),
+            tiers=ctiers, threshold=None if threshold is None else float(threshold), threshold_column=column,
             other_arm=other, note=cr.get("note", str, ""),
         ))
 

@@ -7,8 +7,6 @@ The same builder serves RAD (replications/rad.py) and DrQ-v2's "SAC instead of D
 
 from __future__ import annotations
 
-
-
 from agents.sac_pixel import PixelSACAgent, PixelSACConfig
 from replications.configs import config_from
 from replications.drqv2 import dmc_plan_figures, dmc_trainer
@@ -38,3 +36,7 @@ def plan_figures(spec: RunSpec) -> dict:
     seed frames) and the replay's memory once full."""
     return dmc_plan_figures(spec, agent_config(spec).update_every_steps)
 
+
+# Learning disabled for replications.control: lr 0 for the networks and the temperature, so no
+# gradient step can change the policy; the control skips them (seed phase = the whole budget).
+LEARNING_DISABLED = {"agent": {"lr": 0.0, "alpha_lr": 0.0}, "run": {"seed_frames": "budget"}}

@@ -190,16 +190,18 @@ class LidarTrainer:
         rng = np.random.default_rng(seed)
         env = self.val_env
         obs, info = env.reset(seed=seed, options={"drive": 0})
-        recon, rewards, done = self.mapper.predict(obs), [], False
+        recon, rewards, corners, done = self.mapper.predict(obs), [], [], False
         while not done:
             rays = planner.act(obs, recon, info["next_pose_rel"], rng, eval_mode=True)
             obs, r, done, _, info = env.step({"map": recon, "rays": rays})
             rewards.append(r)
+            corners.append(corner_fraction(rays))
             recon = self.mapper.predict(obs)
             if recorder is not None:
                 recorder(len(rewards), env, obs, recon, rays)
         out = {"return_mean": float(np.mean(rewards)), "return_std": float(np.std(rewards)),
-               "return_sum": float(np.sum(rewards)), "episodes": 1.0, "eval_steps": float(len(rewards))}
+               "return_sum": float(np.sum(rewards)), "episodes": 1.0, "eval_steps": float(len(rewards)),
+               "corner_fraction": float(np.mean(corners))}
         if self.cfg.eval_roc:
             fpr, tpr, _ = env.roc_curve()
             out |= roc_summary(fpr, tpr)

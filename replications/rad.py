@@ -6,6 +6,6 @@ Arms are config deltas in protocols/rad.toml; the learning rule and the trainer 
 
 from __future__ import annotations
 
-from replications.drq import agent_config, build_trainer, plan_figures
+from replications.drq import LEARNING_DISABLED, agent_config, build_trainer, plan_figures
 
-__all__ = ["agent_config", "build_trainer", "plan_figures"]
+__all__ = ["LEARNING_DISABLED", "agent_config", "build_trainer", "plan_figures"]

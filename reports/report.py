@@ -48,8 +48,8 @@ class Run:
             return int(self.done.get("env_steps", 0))
         return int(self.evals[-1]["env_steps"]) if self.evals else 0
 
-    def curve(self) -> list[tuple[float, float]]:
-        return [(float(r["env_steps"]), float(r["return_mean"])) for r in self.evals]
+    def curve(self, column: str = "return_mean") -> list[tuple[float, float]]:
+        return [(float(r["env_steps"]), float(r.get(column) or "nan")) for r in self.evals]
 
 
 def read_csv(path: Path) -> list[dict]:
@@ -84,19 +84,26 @@ def sweep_dirs(root: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------- per-check samples
-def _value_at(run: Run, frames: int, eval_every: int) -> float | None:
-    """Return at the evaluation nearest ``frames`` (within half an interval), as the curves'
-    recipe does; None when the run has not got there."""
+def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean") -> float | None:
+    """``column`` (the return) at the evaluation nearest ``frames`` (within half an interval), as
+    the curves' recipe does; None when the run has not got there or did not log the column."""
     if run.reached < frames or not run.evals:
         return None
     best = min(run.evals, key=lambda r: (abs(float(r["env_steps"]) - frames), float(r["env_steps"])))
-    if abs(float(best["env_steps"]) - frames) > max(eval_every // 2, 1):
+    if abs(float(best["env_steps"]) - frames) > max(eval_every // 2, 1) or not best.get(column):
         return None
-    return float(best["return_mean"])
+    return float(best[column])
+
+
+def _metric_column(check: protocols.Check) -> str:
+    """The eval.csv column a value, at_least or ordering check reads: ``return@100k`` reads
+    return_mean, ``corner_fraction@20000`` (any other NAME@FRAMES) reads NAME."""
+    name = check.metric.split("@", 1)[0]
+    return "return_mean" if name == "return" else name
 
 
 def _metric_frames(check: protocols.Check) -> int:
-    if check.metric.startswith("return@"):
+    if check.metric.startswith("return@") or ("@" in check.metric and check.kind in ("value", "at_least", "ordering")):
         return int(float(check.metric.split("@", 1)[1]))
     return check.budget
 
@@ -114,7 +121,7 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
     reached = bool(usable) and all(r.reached >= check.budget for r in usable)
     extra = {"seeds_total": len(rs), "failed": len(failed), "running": sum(r.status == "running" for r in rs)}
     if check.kind in ("value", "at_least"):
-        vals = [_value_at(r, frames, eval_every) for r in usable]
+        vals = [_value_at(r, frames, eval_every, _metric_column(check)) for r in usable]
         samples = [v for v in vals if v is not None] + [math.nan] * len(failed)
         if check.kind == "value":
             res = C.value_check(samples, check.expected.value, check.band, check.statistic, check.min_seeds,
@@ -124,8 +131,16 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
                                    check.statistic, check.min_seeds, reached, 0, seed)
         return res, extra
     if check.kind == "steps_to_threshold":
+        col = check.threshold_column
+        if col and any(col not in e for r in usable for e in r.evals):
+            reason = f"eval.csv has no {col!r} column to read the threshold from"
+            return C.CheckResult(C.INCONCLUSIVE, reason, math.nan, (math.nan, math.nan), 0, len(failed), None), extra
+
+        def threshold(r: Run):
+            return check.threshold if check.threshold_column is None else [v for _, v in r.curve(check.threshold_column)]
+
         pairs = [stats.steps_to_threshold([e for e, _ in r.curve()], [v for _, v in r.curve()],
-                                          check.threshold, min(r.reached, check.budget)) for r in usable]
+                                          threshold(r), min(r.reached, check.budget)) for r in usable]
         budget = min([r.reached for r in usable] + [check.budget]) if usable else check.budget
         res = C.steps_to_threshold_check([p[0] for p in pairs] + [math.nan] * len(failed),
                                          [p[1] for p in pairs] + [False] * len(failed), check.expected.value,
@@ -142,8 +157,9 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
         res = C.ratio_check(a, b, check.expected.value, check.band, (check.arm, check.other_arm),
                             check.min_seeds, reached, len(failed) + len(failed_b), seed)
         return res, extra
-    a = [v for v in (_value_at(r, frames, eval_every) for r in usable) if v is not None]
-    b = [v for v in (_value_at(r, frames, eval_every) for r in usable_b) if v is not None]
+    col = _metric_column(check)
+    a = [v for v in (_value_at(r, frames, eval_every, col) for r in usable) if v is not None]
+    b = [v for v in (_value_at(r, frames, eval_every, col) for r in usable_b) if v is not None]
     if check.kind == "ordering":
         res = C.ordering_check(a, b, (check.arm, check.other_arm), check.min_seeds, reached,
                                len(failed) + len(failed_b), seed)
@@ -201,7 +217,8 @@ def build(tier_dir: Path) -> dict:
                          "seeds": check.expected.seeds, "source": check.expected.source,
                          "derivation": check.expected.derivation},
             "band": list(check.band) if check.band else None,
-            "threshold": check.threshold, "other_arm": check.other_arm, "statistic": check.statistic,
+            "threshold": check.threshold, "threshold_column": check.threshold_column,
+            "other_arm": check.other_arm, "statistic": check.statistic,
             "observed": {"value": _num(res.value), "ci95": [_num(res.ci95[0]), _num(res.ci95[1])],
                          "seeds": res.seeds, "failed": res.n_failed, **extra},
             "verdict": res.verdict, "required": check.required, "reason": res.reason,

@@ -213,20 +213,23 @@ def probability_of_improvement_ci(
 
 
 def steps_to_threshold(
-    env_steps: ArrayLike, returns: ArrayLike, threshold: float, budget: float
+    env_steps: ArrayLike, returns: ArrayLike, threshold: float | ArrayLike, budget: float
 ) -> tuple[float, bool]:
     """(first env step whose evaluation return >= threshold, censored).
 
-    A run that never gets there within the budget is right-censored: we only know its value
-    exceeds the budget, so it comes back as (budget, True), never as a made-up number.
+    ``threshold`` is a number, or one per evaluation (the lidar planners are measured against
+    the random planner's return at the same evaluation, under the same mapper). A run that never
+    gets there within the budget is right-censored: we only know its value exceeds the budget, so
+    it comes back as (budget, True), never as a made-up number.
     """
     steps = np.asarray(env_steps, dtype=float).ravel()
     rets = np.asarray(returns, dtype=float).ravel()
     if steps.shape != rets.shape:
         raise ValueError(f"env_steps and returns differ in length: {steps.size} vs {rets.size}")
+    thr = np.broadcast_to(np.asarray(threshold, dtype=float), rets.shape)
     order = np.argsort(steps, kind="stable")
-    steps, rets = steps[order], rets[order]
-    hit = (rets >= threshold) & (steps <= budget)
+    steps, rets, thr = steps[order], rets[order], thr[order]
+    hit = (rets >= thr) & (steps <= budget)
     if not hit.any():
         return float(budget), True
     return float(steps[np.argmax(hit)]), False

@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 from envs.lidar.drives import Drive, SceneConfig, generate_drive
 from envs.lidar.env import LidarEnv
 from envs.lidar.geometry import TOY, CutoutTracer, bresenham_paths, cast, cutout_index
-from envs.lidar.metrics import roc_curve, roc_summary, steps_to_threshold, weighted_logistic_reward
+from envs.lidar.metrics import roc_curve, roc_summary, weighted_logistic_reward
 
 
 def test_bresenham_is_round_half_down():
@@ -106,15 +106,13 @@ def test_range_option_and_tracer_footprints():
     assert flat.shape == (80 * 80 * 8,) and inside.mean() > 0.5
 
 
-def test_roc_and_steps_to_threshold():
+def test_roc():
     rng = np.random.default_rng(0)
     gt = rng.choice([-1, 1], 2000)
     perfect = roc_summary(*roc_curve(gt * 5.0, gt > 0, gt)[:2])
     chance = roc_summary(*roc_curve(rng.standard_normal(2000), gt > 0, gt)[:2])
     assert perfect["auc"] > 0.99 and perfect["tpr_at_fpr_0.01"] > 0.99
     assert abs(chance["auc"] - 0.5) < 0.06
-    assert steps_to_threshold([10, 20, 30], [-0.7, -0.6, -0.5], [-0.65, -0.65, -0.65]) == 20
-    assert np.isnan(steps_to_threshold([10], [-0.7], -0.6))
 
 
 def test_rerun_sink_writes_a_recording(tmp_path):

@@ -114,3 +114,64 @@ def test_history_rows_and_last_good_night(tmp_path):
     # night 2 had a failed run: the last good night before night 3 is night 1
     good = history.last_good_night(rows, "drqv2", "nightly", "2026-12-03T00:00:00")
     assert float(good[("drqv2", "cartpole_balance")]["value"]) == pytest.approx(988.25)
+
+
+def make_lidar_sweep(root: Path, arm: str, curves: list[list[tuple[float, float]]], budget=20_000, tier="nightly"):
+    """Lidar runs whose eval.csv rows carry (return_mean, random_return_mean) per evaluation."""
+    proto = protocols.load_paper("lidar")
+    settings = proto.resolve(tier, arm, "toy").as_dict()
+    for seed, curve in enumerate(curves):
+        d = root / "lidar" / tier / arm / "toy" / f"seed_{seed}"
+        d.mkdir(parents=True)
+        (d / "manifest.json").write_text(json.dumps({
+            "paper": "lidar", "tier": tier, "arm": arm, "task": "toy", "seed": seed, "budget": budget,
+            "action_repeat": 1, "settings": settings, "git_commit": "abc", "versions": {}, "device_name": "cpu"}))
+        step = budget // (len(curve) - 1)
+        rows = ["env_steps,agent_steps,updates,return_mean,random_return_mean,wall_s,corner_fraction"]
+        rows += [f"{i * step},{i * step},{i * step},{p[0]},{p[1]},{i},{p[2] if len(p) > 2 else ''}"
+                 for i, p in enumerate(curve)]
+        (d / "eval.csv").write_text("\n".join(rows) + "\n")
+        (d / "done.json").write_text(json.dumps({"status": "ok", "wall_s": 10.0, "env_steps": budget}))
+    return root / "lidar" / tier
+
+
+def test_lidar_steps_to_random_reads_each_evaluations_random_return(tmp_path):
+    # Beta reaches the random planner's return at the 2nd, 3rd and 2nd evaluation (5k, 10k, 5k steps);
+    # the returns alone are never above the *first* random value, so a fixed threshold would miss it.
+    beats = [[(-0.70, -0.60), (-0.58, -0.58), (-0.55, -0.54)],
+             [(-0.70, -0.60), (-0.60, -0.58), (-0.55, -0.56)],
+             [(-0.70, -0.60), (-0.57, -0.58), (-0.56, -0.57)]]
+    beats = [c + [(-0.55, -0.56)] * 2 for c in beats]
+    row = check_row(rep.build(make_lidar_sweep(tmp_path / "a", "beta", beats)), "beta_steps_to_random@20k")
+    assert row["threshold_column"] == "random_return_mean"
+    assert row["observed"]["value"] == 5_000 and row["observed"]["censored"] == 0
+    assert row["verdict"] == "replicated", row["reason"]  # within the thesis' ~230k steps
+
+    never = [[(-0.70, -0.60)] + [(-0.58, -0.57)] * 4 for _ in range(3)]
+    row = check_row(rep.build(make_lidar_sweep(tmp_path / "b", "beta", never)), "beta_steps_to_random@20k")
+    assert row["observed"]["censored"] == 3 and row["verdict"] == "inconclusive"  # not yet, at 20k of 230k
+    # ... but never within the thesis' whole training is a miss
+    tier = make_lidar_sweep(tmp_path / "c", "beta", never, budget=230_000, tier="paper")
+    row = check_row(rep.build(tier), "beta_steps_to_random@230k")
+    assert row["verdict"] == "not_replicated", row["reason"]
+
+
+def test_lidar_steps_to_random_without_the_column_is_inconclusive(tmp_path):
+    tier = make_lidar_sweep(tmp_path, "beta", [[(-0.6, -0.7)] * 5] * 3)
+    for f in tier.rglob("eval.csv"):
+        lines = f.read_text().splitlines()
+        f.write_text("\n".join(",".join(x for i, x in enumerate(line.split(",")) if i != 4) for line in lines) + "\n")
+    row = check_row(rep.build(tier), "beta_steps_to_random@20k")
+    assert row["verdict"] == "inconclusive" and "random_return_mean" in row["reason"]
+
+
+def test_a_check_on_another_eval_column_reads_that_column(tmp_path):
+    """corner_fraction@20000 reads eval.csv's corner_fraction, not the return: DDPG with Gaussian
+    noise that collapsed into the corners passes the collapse check, one that did not fails it."""
+    collapsed = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.9)]] * 2
+    spread = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.05)]] * 2
+    for curves, verdict in ((collapsed, "replicated"), (spread, "not_replicated")):
+        tier = make_lidar_sweep(tmp_path / verdict, "ddpg_gaussian", curves)
+        row = check_row(rep.build(tier), "ddpg_gaussian_corner_collapse@20k")
+        assert row["verdict"] == verdict, row["reason"]
+

@@ -125,6 +125,16 @@ def test_steps_to_threshold() -> None:
     assert stats.steps_to_threshold([], [], 1, 100) == (100.0, True)
 
 
+def test_steps_to_threshold_against_a_threshold_per_evaluation() -> None:
+    """The lidar planners against the random planner's return at the same evaluation."""
+    steps, rets, rand = [0, 100, 200, 300], [-0.70, -0.60, -0.52, -0.50], [-0.65, -0.55, -0.53, -0.49]
+    assert stats.steps_to_threshold(steps, rets, rand, 300) == (200.0, False)  # -0.60 < -0.55 at 100
+    assert stats.steps_to_threshold(steps, rets, -0.65, 300) == (100.0, False)  # a fixed one differs
+    assert stats.steps_to_threshold(steps, rets, [r + 1 for r in rand], 300) == (300.0, True)
+    with pytest.raises(ValueError):
+        stats.steps_to_threshold(steps, rets, rand[:2], 300)
+
+
 def test_kaplan_meier_median() -> None:
     assert stats.kaplan_meier_median([10, 20, 30, 40, 50], [False] * 5) == (30.0, False)
     # survival first reaches 0.5 at 20: the KM median is the lower middle value

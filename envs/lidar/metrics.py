@@ -57,11 +57,3 @@ def roc_summary(fpr: np.ndarray, tpr: np.ndarray) -> dict[str, float]:
         return float(tpr[ok].max()) if ok.any() else 0.0
 
     return {"auc": auc, "tpr_at_fpr_0.01": at(0.01), "tpr_at_fpr_0.1": at(0.1)}
-
-
-def steps_to_threshold(env_steps: np.ndarray, returns: np.ndarray, threshold: np.ndarray | float) -> float:
-    """Env steps of training at the first evaluation whose return exceeds ``threshold`` (e.g. the
-    random planner's return at the same evaluation); NaN if it never does."""
-    env_steps, returns = np.asarray(env_steps), np.asarray(returns)
-    above = returns > np.broadcast_to(np.asarray(threshold, dtype=np.float64), returns.shape)
-    return float(env_steps[np.argmax(above)]) if above.any() else float("nan")
