@@ -130,16 +130,17 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
     fresh.close()
 
 
-def test_the_drq_ci_check_fails_at_learning_rate_zero(tmp_path):
+@pytest.mark.parametrize("paper,arm", [("drq", "drq"), ("rad", "rad-crop")])
+def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     """The lr = 0 control on seeds 0-1 at the ci check's budget (its final evaluation, by the
     equivalence above: the initial agent at that evaluation index) does not pass the ci check."""
-    proto = protocols.load_paper("drq")
+    proto = protocols.load_paper(paper)
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     task = proto.tiers["ci"].tasks[0]
-    s = proto.resolve("ci", "drq", task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0}}).as_dict()
+    s = proto.resolve("ci", arm, task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0}}).as_dict()
     finals = []
     for seed in (0, 1):
-        spec = RunSpec(paper="drq", tier="ci", arm="drq", task=task, seed=seed, budget=check.budget, settings=s,
+        spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=seed, budget=check.budget, settings=s,
                        settings_hash="", protocol_sha=proto.sha256, run_dir=str(tmp_path))
         trainer = registry.build_trainer(spec)
         trainer.evaluations = check.budget // s["run"]["eval_every_frames"]
