@@ -137,7 +137,7 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
             return C.CheckResult(C.INCONCLUSIVE, reason, math.nan, (math.nan, math.nan), 0, len(failed), None), extra
 
         def threshold(r: Run):
-            return check.threshold if check.threshold_column is None else [v for _, v in r.curve(check.threshold_column)]
+            return check.threshold if col is None else [v for _, v in r.curve(col)]
 
         pairs = [stats.steps_to_threshold([e for e, _ in r.curve()], [v for _, v in r.curve()],
                                           threshold(r), min(r.reached, check.budget)) for r in usable]
