@@ -306,7 +306,7 @@ def steps_to_threshold_check(
         reason = f"budget {_fmt(budget)} is below the {_interval(b_lo, b_hi)} band of the paper's {_fmt(expected)}"
         return _undecided(reason + failed, value, ci, n, n_failed)
     if summary.median_censored:
-        if expected <= budget:  # the paper got there by the budget; ours did not
+        if expected <= budget and b_lo < budget:  # the paper got there within the budget; ours did not
             reason = (
                 f"{k} of {n} seeds never reached the threshold within {_fmt(budget)} steps"
                 f" (paper {_fmt(expected)})" + failed

@@ -156,6 +156,19 @@ def test_lidar_steps_to_random_reads_each_evaluations_random_return(tmp_path):
     assert row["verdict"] == "not_replicated", row["reason"]
 
 
+def test_lidar_deterministic_planners_are_expected_never_to_reach_random(tmp_path):
+    """DDPG's band [230k, 230k] says "not within the thesis' training": never crossing cannot
+    contradict it (inconclusive), crossing early does (not replicated)."""
+    never = [[(-0.70, -0.60)] + [(-0.58, -0.57)] * 4 for _ in range(3)]
+    tier = make_lidar_sweep(tmp_path / "a", "ddpg", never, budget=230_000, tier="paper")
+    row = check_row(rep.build(tier), "ddpg_steps_to_random@230k")
+    assert row["observed"]["censored"] == 3 and row["verdict"] == "inconclusive", row["reason"]
+    early = [[(-0.70, -0.60), (-0.50, -0.57)] + [(-0.50, -0.57)] * 3 for _ in range(3)]
+    tier = make_lidar_sweep(tmp_path / "b", "ddpg", early, budget=230_000, tier="paper")
+    row = check_row(rep.build(tier), "ddpg_steps_to_random@230k")
+    assert row["observed"]["value"] == 57_500 and row["verdict"] == "not_replicated", row["reason"]
+
+
 def test_lidar_steps_to_random_without_the_column_is_inconclusive(tmp_path):
     tier = make_lidar_sweep(tmp_path, "beta", [[(-0.6, -0.7)] * 5] * 3)
     for f in tier.rglob("eval.csv"):
