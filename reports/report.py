@@ -95,6 +95,13 @@ def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean
     return float(best[column])
 
 
+def _first_crossing(run: Run, threshold, budget: int) -> tuple[float, bool]:
+    """(env steps of ``run``'s first evaluation at or above ``threshold``, censored), within the
+    smaller of the check's budget and what the run reached."""
+    curve = run.curve()
+    return stats.steps_to_threshold([e for e, _ in curve], [v for _, v in curve], threshold, min(run.reached, budget))
+
+
 def _metric_column(check: protocols.Check) -> str:
     """The eval.csv column a value, at_least or ordering check reads: ``return@100k`` reads
     return_mean, ``corner_fraction@20000`` (any other NAME@FRAMES) reads NAME."""
@@ -139,8 +146,7 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
         def threshold(r: Run):
             return check.threshold if col is None else [v for _, v in r.curve(col)]
 
-        pairs = [stats.steps_to_threshold([e for e, _ in r.curve()], [v for _, v in r.curve()],
-                                          threshold(r), min(r.reached, check.budget)) for r in usable]
+        pairs = [_first_crossing(r, threshold(r), check.budget) for r in usable]
         budget = min([r.reached for r in usable] + [check.budget]) if usable else check.budget
         res = C.steps_to_threshold_check([p[0] for p in pairs] + [math.nan] * len(failed),
                                          [p[1] for p in pairs] + [False] * len(failed), check.expected.value,
@@ -175,8 +181,7 @@ def _steps_ratio(check: protocols.Check, usable: list[Run], usable_b: list[Run],
     crossing read from its own curve (the arms may have run to different budgets). A run that never
     crossed counts at its budget, never dropped, which makes the ratio a bound: inconclusive."""
     def crossings(rs):
-        return [stats.steps_to_threshold([e for e, _ in r.curve()], [v for _, v in r.curve()], check.threshold,
-                                         min(r.reached, check.budget)) for r in rs]
+        return [_first_crossing(r, check.threshold, check.budget) for r in rs]
 
     a, b = crossings(usable), crossings(usable_b)
     res = C.ratio_check([t for t, _ in a], [t for t, _ in b], check.expected.value, check.band,
