@@ -37,8 +37,11 @@ class SACConfig:
 
     num_critics: int = 2
     """N, critics in the ensemble [10]."""
-    num_min: int = 2
-    """M, members drawn at random (without replacement) for the target minimum, anew each update [2]."""
+    num_min: float = 2
+    """M, members drawn at random (without replacement) for the target minimum, anew each update [2].
+    A fractional M (the paper's ablation values 1.5 and 2.5) takes floor(M) + 1 members with
+    probability M - floor(M) and floor(M) otherwise, drawn per update (the official code's
+    ``get_probabilistic_num_min``)."""
     utd: int = 1
     """G, critic updates per agent step (update-to-data ratio) [20]."""
     batch_size: int = 256
@@ -83,7 +86,7 @@ class SACConfig:
     def validate(self) -> "SACConfig":
         if self.num_min < 1:
             raise ValueError(f"num_min (M) must be >= 1, got {self.num_min}")
-        if self.num_critics < self.num_min:
+        if self.num_critics < math.ceil(self.num_min):
             raise ValueError(f"num_critics (N={self.num_critics}) must be >= num_min (M={self.num_min})")
         if self.utd < 1:
             raise ValueError(f"utd (G) must be >= 1, got {self.utd}")
@@ -255,12 +258,22 @@ class SACAgent:
         # one host sync per call: the losses stay tensors until here
         return {**{k: float(v) for k, v in metrics.items()}, "updates": float(self.updates)}
 
+    def subset_size(self) -> int:
+        """M for this update: M itself when whole, else floor(M) or floor(M) + 1 at random."""
+        low = math.floor(self.cfg.num_min)
+        frac = self.cfg.num_min - low
+        if frac <= 1e-3:  # the official code's tolerance for "whole"; draws nothing, as it does
+            return int(low)
+        u = torch.rand((), generator=self.update_gen, device=self.device)
+        return int(low) + int(u.item() < frac)
+
     def update_critic(self, batch: Batch) -> dict[str, torch.Tensor]:
         obs, next_obs = batch.obs.float(), batch.next_obs.float()
         with torch.no_grad():
-            subset = torch.randperm(self.cfg.num_critics, generator=self.update_gen, device=self.device)
+            m = self.subset_size()
+            subset = torch.randperm(self.cfg.num_critics, generator=self.update_gen, device=self.device)[:m]
             next_action, next_log_pi = self.actor.sample(next_obs, self.update_gen)
-            next_q = self.critic_target(torch.cat([next_obs, next_action], -1), subset[: self.cfg.num_min])
+            next_q = self.critic_target(torch.cat([next_obs, next_action], -1), subset)
             y = target_q(batch.reward, batch.discount, next_q, next_log_pi, self.alpha)
         q = self.critic(torch.cat([obs, batch.action], -1))
         bellman = critic_loss(q, y)

@@ -66,6 +66,8 @@ def test_arms_resolve_to_the_papers_configurations():
     sac = proto.resolve("paper", "sac", "Ant-v5").agent
     assert (sac["num_critics"], sac["num_min"], sac["utd"], sac["policy_loss"]) == (2, 2, 1, "min")
     assert sac["target_entropy"] == -4.0
+    m = {arm: proto.resolve("paper", arm, "Hopper-v5").agent["num_min"] for arm in ("redq-m1.5", "redq-m2.5")}
+    assert m == {"redq-m1.5": 1.5, "redq-m2.5": 2.5}
     run = proto.resolve("paper", "redq", "Walker2d-v5").run
     assert (run["random_steps"], run["seed_frames"], run["eval_every_frames"], run["eval_episodes"]) == (5000, 5000, 1000, 1)
     ci = [c for c in proto.checks if "ci" in c.tiers]

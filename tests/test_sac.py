@@ -107,7 +107,7 @@ def test_each_regularizer_adds_exactly_its_formula(kind):
 
 @pytest.mark.parametrize(
     "fields",
-    [dict(num_critics=2, num_min=3), dict(num_min=0), dict(utd=0), dict(dropout=1.0), dict(dropout=-0.1),
+    [dict(num_critics=2, num_min=3), dict(num_critics=2, num_min=2.5), dict(num_min=0), dict(num_min=0.5), dict(utd=0), dict(dropout=1.0), dict(dropout=-0.1),
      dict(policy_loss="max"), dict(policy_delay=0)],
 )
 def test_config_validation(fields):
@@ -149,6 +149,27 @@ def test_subsets_are_redrawn_every_update():
     agent = SACAgent(1, 1, SACConfig(num_critics=10, num_min=2, hidden=8), seed=0)
     draws = {tuple(torch.randperm(10, generator=agent.update_gen)[:2].tolist()) for _ in range(20)}
     assert len(draws) > 10
+
+
+@pytest.mark.parametrize("num_min, low, p_high", [(1.5, 1, 0.5), (2.25, 2, 0.25)])
+def test_fractional_m_takes_the_larger_subset_at_its_fraction(num_min, low, p_high):
+    """REDQ's M=1.5 / 2.5 ablations: floor(M) + 1 members with probability M - floor(M)."""
+    agent = SACAgent(1, 1, SACConfig(num_critics=5, num_min=num_min, hidden=8, batch_size=4), seed=0)
+    sizes = [agent.subset_size() for _ in range(4000)]
+    assert set(sizes) == {low, low + 1}
+    assert abs(np.mean(np.array(sizes) == low + 1) - p_high) < 0.03  # 4 binomial sd at 4000 draws
+
+
+def test_a_whole_m_draws_no_random_number_and_reaches_the_target():
+    agent = SACAgent(1, 1, SACConfig(num_critics=5, num_min=2, hidden=8, batch_size=4), seed=0)
+    state = agent.update_gen.get_state()
+    assert agent.subset_size() == 2 and torch.equal(agent.update_gen.get_state(), state)
+    frac = SACAgent(1, 1, SACConfig(num_critics=5, num_min=1.5, hidden=8, batch_size=4), seed=0)
+    seen, forward = [], frac.critic_target.forward
+    frac.critic_target.forward = lambda x, members=None: seen.append(len(members)) or forward(x, members)
+    for _ in range(40):
+        frac.update_critic(ToySampler().sample(4))
+    assert set(seen) == {1, 2}
 
 
 def deterministic_error(agent: SACAgent) -> float:
