@@ -187,7 +187,7 @@ class EnsembleMLP(nn.Module):
             if self.norms is not None:
                 x = self.norms[i](x, members)
             x = F.relu(x, inplace=True)  # safe: no backward here needs x before the ReLU
-        return x
+        return x.float()  # fp32 out even under bf16 autocast (a no-op otherwise)
 
 
 def weight_penalty(module: nn.Module, kind: Literal["l1", "l2"]) -> torch.Tensor:

@@ -82,6 +82,9 @@ class SACConfig:
     runner takes its own seed steps."""
     device: str = "cpu"
     """Torch device of networks and batches."""
+    autocast_bf16: bool = False
+    """Run the actor's and critics' matmuls under bf16 autocast (CPU AMX, GPU tensor cores); the
+    networks' outputs, targets, losses and optimizer state stay fp32. Off: the papers' fp32."""
 
     def validate(self) -> "SACConfig":
         if self.num_min < 1:
@@ -161,7 +164,7 @@ class Actor(nn.Module):
         self.log_std_min, self.log_std_max = log_std_bounds
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.head(self.trunk(obs)).chunk(2, dim=-1)
+        mean, log_std = self.head(self.trunk(obs)).float().chunk(2, dim=-1)  # fp32 under autocast too
         return mean, log_std.clamp(self.log_std_min, self.log_std_max)
 
     def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -258,6 +261,9 @@ class SACAgent:
         # one host sync per call: the losses stay tensors until here
         return {**{k: float(v) for k, v in metrics.items()}, "updates": float(self.updates)}
 
+    def _autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast_bf16)
+
     def subset_size(self) -> int:
         """M for this update: M itself when whole, else floor(M) or floor(M) + 1 at random."""
         low = math.floor(self.cfg.num_min)
@@ -272,10 +278,12 @@ class SACAgent:
         with torch.no_grad():
             m = self.subset_size()
             subset = torch.randperm(self.cfg.num_critics, generator=self.update_gen, device=self.device)[:m]
-            next_action, next_log_pi = self.actor.sample(next_obs, self.update_gen)
-            next_q = self.critic_target(torch.cat([next_obs, next_action], -1), subset)
+            with self._autocast():
+                next_action, next_log_pi = self.actor.sample(next_obs, self.update_gen)
+                next_q = self.critic_target(torch.cat([next_obs, next_action], -1), subset)
             y = target_q(batch.reward, batch.discount, next_q, next_log_pi, self.alpha)
-        q = self.critic(torch.cat([obs, batch.action], -1))
+        with self._autocast():
+            q = self.critic(torch.cat([obs, batch.action], -1))
         bellman = critic_loss(q, y)
         penalty = critic_penalty(self.critic, self.cfg.l1, self.cfg.l2)
         self.critic_opt.zero_grad(set_to_none=True)
@@ -290,8 +298,9 @@ class SACAgent:
 
     def update_actor_and_alpha(self, batch: Batch) -> dict[str, torch.Tensor]:
         obs = batch.obs.float()
-        action, log_pi = self.actor.sample(obs, self.update_gen)
-        q_pi = self.critic(torch.cat([obs, action], -1))
+        with self._autocast():
+            action, log_pi = self.actor.sample(obs, self.update_gen)
+            q_pi = self.critic(torch.cat([obs, action], -1))
         loss = actor_loss(q_pi, log_pi, self.alpha, self.cfg.policy_loss)
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward(inputs=list(self.actor.parameters()))

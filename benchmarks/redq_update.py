@@ -5,6 +5,8 @@ Three learners on the same random tensors (a tiny in-memory sampler, so only the
 * ``redq``: :class:`agents.sac.SACAgent` with N=10, M=2, G=20 (one policy update per 20 critic
   updates, as in REDQ), the ten critics stacked on a leading axis.
 * ``sac``: the same agent with N=2, G=1 (a policy update after every critic update).
+* ``redq_bf16`` / ``sac_bf16``: the same two under bf16 autocast (``autocast_bf16``: the matmuls
+  in bf16 on AMX, everything else fp32); not the papers' arithmetic, so not the goal's figure.
 * ``reference``: REDQ written the way ``watchernyu/REDQ`` ``redq_sac.py`` is structured: N separate
   critic ``nn.Module`` s, N Adam optimizers, Python loops over members for the target, the
   predictions, the optimizer steps and a per-network Polyak copy.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from dataclasses import replace
 
 import torch
 from torch import nn
@@ -133,6 +136,8 @@ def run(rounds: int = 7, min_updates: int = 40, threads: int = 2) -> dict:
         learners = {
             "redq": (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), redq_cfg.utd),
             "sac": (SACAgent(obs_dim, action_dim, sac_cfg, seed=0), sac_cfg.utd),
+            "redq_bf16": (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), redq_cfg.utd),
+            "sac_bf16": (SACAgent(obs_dim, action_dim, replace(sac_cfg, autocast_bf16=True), seed=0), sac_cfg.utd),
             "reference": (LoopREDQ(obs_dim, action_dim, redq_cfg), redq_cfg.utd),
         }
         times: dict[str, list[tuple[float, float]]] = {name: [] for name in learners}
@@ -151,6 +156,8 @@ def run(rounds: int = 7, min_updates: int = 40, threads: int = 2) -> dict:
                 "env_steps_per_hour_G20_min": 3600.0 / (20 * min(wall)),
             }
         row["redq_over_sac_min"] = row["redq"]["s_per_update_min"] / row["sac"]["s_per_update_min"]
+        row["redq_bf16_over_sac_bf16_min"] = row["redq_bf16"]["s_per_update_min"] / row["sac_bf16"]["s_per_update_min"]
+        row["reference_over_redq_bf16_min"] = row["reference"]["s_per_update_min"] / row["redq_bf16"]["s_per_update_min"]
         row["reference_over_redq_min"] = row["reference"]["s_per_update_min"] / row["redq"]["s_per_update_min"]
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
     return results

@@ -2,6 +2,7 @@
 
 import copy
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -239,3 +240,21 @@ def test_same_seed_same_agent_different_seed_different_agent():
         assert torch.equal(pa, pb) and not torch.equal(pa, pc)
     for pa, pb in zip(a.critic.parameters(), a.critic_target.parameters()):
         assert torch.equal(pa, pb)
+
+
+def test_bf16_autocast_keeps_fp32_outputs_and_follows_the_fp32_update():
+    cfg = SACConfig(num_critics=4, hidden=64, batch_size=32, utd=2)
+    fp32 = SACAgent(3, 2, cfg, seed=0)
+    bf16 = SACAgent(3, 2, replace(cfg, autocast_bf16=True), seed=0)
+    with bf16._autocast():
+        q = bf16.critic(torch.zeros(5, 5))
+        mean, log_std = bf16.actor(torch.zeros(5, 3))
+    assert q.dtype == mean.dtype == log_std.dtype == torch.float32
+    before = [p.detach().clone() for p in fp32.critic.parameters()]
+    m32 = fp32.update(ToySampler(obs_dim=3, action_dim=2), 0)
+    m16 = bf16.update(ToySampler(obs_dim=3, action_dim=2), 0)
+    assert m16["critic_loss"] == pytest.approx(m32["critic_loss"], rel=0.05)
+    step32 = torch.cat([(p - b).flatten() for p, b in zip(fp32.critic.parameters(), before)])
+    step16 = torch.cat([(p - b).flatten() for p, b in zip(bf16.critic.parameters(), before)])
+    assert all(p.dtype == torch.float32 for p in bf16.critic.parameters())
+    assert torch.nn.functional.cosine_similarity(step32, step16, dim=0) > 0.9
