@@ -84,11 +84,16 @@ def sweep_dirs(root: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------- per-check samples
-def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean") -> float | None:
+def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean",
+              start: int | None = None) -> float | None:
     """``column`` (the return) at the evaluation nearest ``frames`` (within half an interval), as
-    the curves' recipe does; None when the run has not got there or did not log the column."""
+    the curves' recipe does, or its mean over the evaluations from ``start`` to ``frames``; None
+    when the run has not got there or did not log the column."""
     if run.reached < frames or not run.evals:
         return None
+    if start is not None:
+        vals = [float(r[column]) for r in run.evals if start <= float(r["env_steps"]) <= frames and r.get(column)]
+        return float(np.mean(vals)) if vals else None
     best = min(run.evals, key=lambda r: (abs(float(r["env_steps"]) - frames), float(r["env_steps"])))
     if abs(float(best["env_steps"]) - frames) > max(eval_every // 2, 1) or not best.get(column):
         return None
@@ -109,10 +114,21 @@ def _metric_column(check: protocols.Check) -> str:
     return "return_mean" if name == "return" else name
 
 
-def _metric_frames(check: protocols.Check) -> int:
+def _metric_span(check: protocols.Check) -> tuple[int | None, int]:
+    """(start, frames) a metric reads: ``return@100k`` is (None, 100k), one evaluation;
+    ``return@80000..100000`` is (80k, 100k), the mean of the evaluations from 80k to 100k frames,
+    a steadier read of a noisy curve. Other metrics read at the check's budget."""
     if check.metric.startswith("return@") or ("@" in check.metric and check.kind in ("value", "at_least", "ordering")):
-        return int(float(check.metric.split("@", 1)[1]))
-    return check.budget
+        return parse_at(check.metric)
+    return None, check.budget
+
+
+def parse_at(metric: str) -> tuple[int | None, int]:
+    at = metric.split("@", 1)[1]
+    if ".." in at:
+        first, last = at.split("..", 1)
+        return int(float(first)), int(float(last))
+    return None, int(float(at))
 
 
 def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tuple[C.CheckResult, dict]:
@@ -124,11 +140,11 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
 
     rs, usable, failed = pick(check.arm)
     eval_every = int(rs[0].manifest["settings"]["run"].get("eval_every_frames", 10_000)) if rs else 10_000
-    frames = _metric_frames(check)
+    start, frames = _metric_span(check)
     reached = bool(usable) and all(r.reached >= check.budget for r in usable)
     extra = {"seeds_total": len(rs), "failed": len(failed), "running": sum(r.status == "running" for r in rs)}
     if check.kind in ("value", "at_least"):
-        vals = [_value_at(r, frames, eval_every, _metric_column(check)) for r in usable]
+        vals = [_value_at(r, frames, eval_every, _metric_column(check), start) for r in usable]
         samples = [v for v in vals if v is not None] + [math.nan] * len(failed)
         if check.kind == "value":
             res = C.value_check(samples, check.expected.value, check.band, check.statistic, check.min_seeds,
@@ -164,8 +180,8 @@ def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tu
                             check.min_seeds, reached, len(failed) + len(failed_b), seed)
         return res, extra
     col = _metric_column(check)
-    a = [v for v in (_value_at(r, frames, eval_every, col) for r in usable) if v is not None]
-    b = [v for v in (_value_at(r, frames, eval_every, col) for r in usable_b) if v is not None]
+    a = [v for v in (_value_at(r, frames, eval_every, col, start) for r in usable) if v is not None]
+    b = [v for v in (_value_at(r, frames, eval_every, col, start) for r in usable_b) if v is not None]
     if check.kind == "ordering":
         res = C.ordering_check(a, b, (check.arm, check.other_arm), check.min_seeds, reached,
                                len(failed) + len(failed_b), seed)
@@ -305,13 +321,13 @@ def aggregate(runs: list[Run], rows: list[dict]) -> dict:
     for row in rows:
         if row["kind"] != "value" or not row["metric"].startswith("return@") or not row["expected"]["value"]:
             continue
-        frames = int(float(row["metric"].split("@", 1)[1]))
+        start, frames = parse_at(row["metric"])
         eval_every = 10_000
         vals = []
         for r in runs:
             if r.arm == row["arm"] and r.task == row["task"] and r.status == "ok":
                 eval_every = int(r.manifest["settings"]["run"].get("eval_every_frames", eval_every))
-                v = _value_at(r, frames, eval_every)
+                v = _value_at(r, frames, eval_every, start=start)
                 if v is not None:
                     vals.append(v / row["expected"]["value"])
         if vals:

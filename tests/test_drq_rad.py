@@ -11,6 +11,7 @@ from protocols import derive
 from replications import cli, registry
 from replications.runner import RunSpec, execute
 from reports import checks as C
+from reports import report as rep
 
 TINY_RUN = {"seed_frames": 800, "random_steps": 50, "eval_every_frames": 2000, "eval_episodes": 1,
             "checkpoint_every_frames": 1000, "train_log_every_frames": 500}
@@ -132,18 +133,23 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
 
 @pytest.mark.parametrize("paper,arm", [("drq", "drq"), ("rad", "rad-crop")])
 def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
-    """The lr = 0 control on seeds 0-1 at the ci check's budget (its final evaluation, by the
-    equivalence above: the initial agent at that evaluation index) does not pass the ci check."""
+    """The lr = 0 control on seeds 0-1 at the ci check's last evaluation (by the equivalence above:
+    the initial agent at that evaluation index) does not pass the ci check. The check averages
+    80k-100k; at lr 0 each of those evaluations is the same network on other episodes (47-49 and
+    0.2-0.3 for DrQ's seeds), so the last one stands for the window here, and `.ci/tiers` runs
+    the whole control (python -m replications.control) on every commit."""
     proto = protocols.load_paper(paper)
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     task = proto.tiers["ci"].tasks[0]
     s = proto.resolve("ci", arm, task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0}}).as_dict()
+    _, frames = rep.parse_at(check.metric)
+    every = s["run"]["eval_every_frames"]
     finals = []
     for seed in (0, 1):
         spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=seed, budget=check.budget, settings=s,
                        settings_hash="", protocol_sha=proto.sha256, run_dir=str(tmp_path))
         trainer = registry.build_trainer(spec)
-        trainer.evaluations = check.budget // s["run"]["eval_every_frames"]
+        trainer.evaluations = frames // every
         finals.append(trainer.evaluate()["return_mean"])
         trainer.close()
     res = C.at_least_check(finals, check.threshold, check.statistic, min_seeds=2)

@@ -188,3 +188,33 @@ def test_a_check_on_another_eval_column_reads_that_column(tmp_path):
         row = check_row(rep.build(tier), "ddpg_gaussian_corner_collapse@20k")
         assert row["verdict"] == verdict, row["reason"]
 
+
+
+def test_a_window_metric_averages_the_evaluations_it_spans(tmp_path):
+    """``return@80000..100000``: the mean of the 80k, 90k and 100k evaluations, not the last alone."""
+    curve = [(0, 5.0), (70_000, 400.0), (80_000, 200.0), (90_000, 160.0), (100_000, 90.0)]
+    evals = [{"env_steps": str(f), "return_mean": str(v)} for f, v in curve]
+    run = rep.Run("drq", "cartpole_swingup", 0, tmp_path, {"budget": 100_000}, {"status": "ok", "env_steps": 100_000}, evals)
+    assert rep.parse_at("return@100000") == (None, 100_000)
+    assert rep.parse_at("return@80000..100000") == (80_000, 100_000)
+    assert rep._value_at(run, 100_000, 10_000) == 90.0
+    assert rep._value_at(run, 100_000, 10_000, start=80_000) == pytest.approx(150.0)
+    short = rep.Run("drq", "cartpole_swingup", 1, tmp_path, {"budget": 100_000}, {"status": "ok", "env_steps": 90_000}, evals[:-1])
+    assert rep._value_at(short, 100_000, 10_000, start=80_000) is None  # the window is not complete
+
+
+def test_nightly_runs_each_papers_ci_tier_as_well(tmp_path, monkeypatch, capsys):
+    """Per-commit CI runs some ci tiers only at a smoke budget: the nightly job runs their gates."""
+    calls = []
+
+    def fake_paper(paper, args):
+        tier, out = args[args.index("--tier") + 1], Path(args[args.index("--out") + 1])
+        calls.append((paper, tier))
+        rep.write(make_sweep(out, [988.0, 990.0], tier=tier))
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_paper", fake_paper)
+    assert history.nightly_main(["--papers", "drqv2", "--out", str(tmp_path)]) == 0
+    assert calls == [("drqv2", "ci"), ("drqv2", "nightly")]
+    rows = history.read_history(tmp_path / "history.csv")
+    assert {r["tier"] for r in rows} == {"ci", "nightly"}
