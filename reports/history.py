@@ -134,12 +134,15 @@ def compare_dirs(root: Path, other: Path) -> int:
 
 
 def nightly_main(argv: list[str]) -> int:
-    """`replicate nightly`: every paper's nightly tier, the report, the history, the comparison."""
+    """`replicate nightly`: every paper's nightly tier and its full ci tier (per-commit CI runs some
+    ci tiers only at a smoke budget, so their learning gates are run here), each with its report,
+    history and comparison with the last good night."""
     from replications import cli
     from replications.registry import PAPERS
 
-    p = cli._Parser(prog="replicate nightly", description="run every paper's nightly tier and compare")
+    p = cli._Parser(prog="replicate nightly", description="run every paper's nightly and ci tiers and compare")
     p.add_argument("--papers", nargs="+", default=sorted(PAPERS))
+    p.add_argument("--tiers", nargs="+", default=["ci", "nightly"], choices=["ci", "nightly"])
     p.add_argument("--out", default="nightly")
     p.add_argument("--device", default="auto")
     p.add_argument("--workers", type=int, default=None)
@@ -152,15 +155,16 @@ def nightly_main(argv: list[str]) -> int:
     history = Path(a.history) if a.history else Path(a.out) / "history.csv"
     code = 0
     for paper in a.papers:
-        args = ["--tier", "nightly", "--out", str(out), "--device", a.device, "--quiet"]
-        if a.workers:
-            args += ["--workers", str(a.workers)]
-        code = max(code, cli.cmd_paper(paper, args))
-        tier_dir = out / paper / "nightly"
-        report = json.loads((tier_dir / "report.json").read_text())
-        before = read_history(history)
-        rows = append_history(history, tier_dir, report)
-        old = last_good_night(before, paper, "nightly", report["generated"])
-        if print_comparison(f"{paper}/nightly against the last good night", compare(rows, old)):
-            code = 1
+        for tier in a.tiers:
+            args = ["--tier", tier, "--out", str(out), "--device", a.device, "--quiet"]
+            if a.workers:
+                args += ["--workers", str(a.workers)]
+            code = max(code, cli.cmd_paper(paper, args))
+            tier_dir = out / paper / tier
+            report = json.loads((tier_dir / "report.json").read_text())
+            before = read_history(history)
+            rows = append_history(history, tier_dir, report)
+            old = last_good_night(before, paper, tier, report["generated"])
+            if print_comparison(f"{paper}/{tier} against the last good night", compare(rows, old)):
+                code = 1
     return code
