@@ -16,6 +16,8 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,6 +194,34 @@ class _Reader:
         return out
 
 
+_SUFFIX = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
+
+
+def parse_budget(text: str, minimum: int = 1) -> int:
+    """Env steps written as 100k, 1M, 1.1M, 2.5e5, 500_000 or 100000 (budgets, metric frames)."""
+    s = str(text).strip().lower().replace("_", "")
+    m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e[0-9]+)?)([kmg]?)", s)
+    if not m:
+        raise ValueError(f"malformed budget {text!r}: use env steps such as 100k, 1M, 2.5e5 or 500_000")
+    value = float(m.group(1)) * _SUFFIX.get(m.group(2), 1)
+    if not math.isfinite(value) or value != int(value):
+        raise ValueError(f"budget {text!r} is not a whole number of env steps")
+    if value < minimum:
+        raise ValueError(f"budget {text!r} must be positive" if minimum == 1 else f"{text!r} is below {minimum}")
+    return int(value)
+
+
+def metric_span(metric: str) -> tuple[int | None, int]:
+    """The frames a ``NAME@FRAMES`` metric reads: (None, F) for one evaluation, (A, B) for
+    ``NAME@A..B``, the mean of the evaluations from A to B (frames as budgets are written:
+    300k, 100000). ValueError when it is neither."""
+    at = metric.split("@", 1)[1]
+    if ".." in at:
+        first, last = at.split("..", 1)
+        return parse_budget(first, minimum=0), parse_budget(last, minimum=0)
+    return None, parse_budget(at, minimum=0)
+
+
 def _tuple(t):
     return t if isinstance(t, tuple) else (t,)
 
@@ -338,9 +368,17 @@ def load(path: str | Path) -> Protocol:
             cr.fail("threshold_column", "only a steps_to_threshold check reads its threshold from a column")
         if kind == "steps_to_threshold" and (threshold is None) == (column is None):
             cr.fail("threshold", "a steps_to_threshold check needs a threshold or a threshold_column (one of them)")
+        metric, budget = cr.get("metric", str), cr.get("budget", int)
+        if metric.startswith("return@") or ("@" in metric and kind in ("value", "at_least", "ordering")):
+            try:
+                first, last = metric_span(metric)
+            except ValueError:
+                cr.fail("metric", f"expected NAME@FRAMES or NAME@FIRST..LAST in frames, got {metric!r}")
+            if last > budget or (first is not None and not 0 <= first <= last):
+                cr.fail("metric", f"{metric!r} reads outside 0..budget ({budget}) or ends before it starts")
         checks.append(Check(
-            id=cid, kind=kind, arm=arm, task=task, metric=cr.get("metric", str),
-            budget=cr.get("budget", int), statistic=stat,
+            id=cid, kind=kind, arm=arm, task=task, metric=metric,
+            budget=budget, statistic=stat,
             expected=Expected(float(ev), source, er.get("derivation", str, ""),
                               er.get("spread", (int, float), None), er.get("seeds", int, None)),
             band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),

@@ -2,33 +2,15 @@
 
 from __future__ import annotations
 
-import math
 import os
-import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import protocols
+from protocols import parse_budget  # noqa: F401  (the CLI's and tests' name for it)
 from replications import registry
 from replications.runner import RunError, RunSpec, agent_steps_for
-
-_SUFFIX = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
-
-
-def parse_budget(text: str) -> int:
-    """Env steps written as 100k, 1M, 1.1M, 2.5e5, 500_000 or 100000."""
-    s = str(text).strip().lower().replace("_", "")
-    m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e[0-9]+)?)([kmg]?)", s)
-    if not m:
-        raise ValueError(f"malformed budget {text!r}: use env steps such as 100k, 1M, 2.5e5 or 500_000")
-    value = float(m.group(1)) * _SUFFIX.get(m.group(2), 1)
-    if not math.isfinite(value) or value != int(value):
-        raise ValueError(f"budget {text!r} is not a whole number of env steps")
-    if value <= 0:
-        raise ValueError(f"budget {text!r} must be positive")
-    return int(value)
-
 
 def format_steps(n: int) -> str:
     for unit, size in (("M", 1_000_000), ("k", 1_000)):

@@ -119,16 +119,8 @@ def _metric_span(check: protocols.Check) -> tuple[int | None, int]:
     ``return@80000..100000`` is (80k, 100k), the mean of the evaluations from 80k to 100k frames,
     a steadier read of a noisy curve. Other metrics read at the check's budget."""
     if check.metric.startswith("return@") or ("@" in check.metric and check.kind in ("value", "at_least", "ordering")):
-        return parse_at(check.metric)
+        return protocols.metric_span(check.metric)
     return None, check.budget
-
-
-def parse_at(metric: str) -> tuple[int | None, int]:
-    at = metric.split("@", 1)[1]
-    if ".." in at:
-        first, last = at.split("..", 1)
-        return int(float(first)), int(float(last))
-    return None, int(float(at))
 
 
 def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tuple[C.CheckResult, dict]:
@@ -321,7 +313,7 @@ def aggregate(runs: list[Run], rows: list[dict]) -> dict:
     for row in rows:
         if row["kind"] != "value" or not row["metric"].startswith("return@") or not row["expected"]["value"]:
             continue
-        start, frames = parse_at(row["metric"])
+        start, frames = protocols.metric_span(row["metric"])
         eval_every = 10_000
         vals = []
         for r in runs:

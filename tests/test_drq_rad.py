@@ -11,7 +11,6 @@ from protocols import derive
 from replications import cli, registry
 from replications.runner import RunSpec, execute
 from reports import checks as C
-from reports import report as rep
 
 TINY_RUN = {"seed_frames": 800, "random_steps": 50, "eval_every_frames": 2000, "eval_episodes": 1,
             "checkpoint_every_frames": 1000, "train_log_every_frames": 500}
@@ -142,7 +141,7 @@ def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     task = proto.tiers["ci"].tasks[0]
     s = proto.resolve("ci", arm, task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0}}).as_dict()
-    _, frames = rep.parse_at(check.metric)
+    _, frames = protocols.metric_span(check.metric)
     every = s["run"]["eval_every_frames"]
     finals = []
     for seed in (0, 1):

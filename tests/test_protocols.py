@@ -82,3 +82,25 @@ def test_minimal_broken_files(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ProtocolError, match=message):
         protocols.load(path)
+
+
+@pytest.mark.parametrize("metric, message", [
+    ("return@80000..abc", "expected NAME@FRAMES or NAME@FIRST..LAST"),
+    ("return@120000", "reads outside 0..budget (100000)"),
+    ("return@100000..80000", "ends before it starts"),
+])
+def test_a_metric_outside_its_budget_or_malformed_is_refused(tmp_path, metric, message):
+    src = (Path(protocols.PROTOCOL_DIR) / "drqv2.toml").read_text()
+    src += (f'\n[[checks]]\nid = "c"\nkind = "at_least"\narm = "drqv2"\ntask = "cartpole_balance"\nmetric = "{metric}"\n'
+            'budget = 100000\nthreshold = 1.0\nexpected = { value = 1.0, source = "x" }\ntiers = ["ci"]\n')
+    path = tmp_path / "drqv2.toml"
+    path.write_text(src)
+    with pytest.raises(ProtocolError, match=r"checks\[c\]\.metric: ") as e:
+        protocols.load(path)
+    assert message in str(e.value)
+
+
+def test_metric_frames_are_written_as_budgets_are():
+    assert protocols.metric_span("return@300k") == (None, 300_000)
+    assert protocols.metric_span("return@80k..100_000") == (80_000, 100_000)
+    assert protocols.metric_span("return@0..1M") == (0, 1_000_000)

@@ -195,8 +195,8 @@ def test_a_window_metric_averages_the_evaluations_it_spans(tmp_path):
     curve = [(0, 5.0), (70_000, 400.0), (80_000, 200.0), (90_000, 160.0), (100_000, 90.0)]
     evals = [{"env_steps": str(f), "return_mean": str(v)} for f, v in curve]
     run = rep.Run("drq", "cartpole_swingup", 0, tmp_path, {"budget": 100_000}, {"status": "ok", "env_steps": 100_000}, evals)
-    assert rep.parse_at("return@100000") == (None, 100_000)
-    assert rep.parse_at("return@80000..100000") == (80_000, 100_000)
+    assert protocols.metric_span("return@100000") == (None, 100_000)
+    assert protocols.metric_span("return@80000..100000") == (80_000, 100_000)
     assert rep._value_at(run, 100_000, 10_000) == 90.0
     assert rep._value_at(run, 100_000, 10_000, start=80_000) == pytest.approx(150.0)
     short = rep.Run("drq", "cartpole_swingup", 1, tmp_path, {"budget": 100_000}, {"status": "ok", "env_steps": 90_000}, evals[:-1])
