@@ -211,6 +211,12 @@ def parse_budget(text: str, minimum: int = 1) -> int:
     return int(value)
 
 
+def reads_frames(metric: str, kind: str) -> bool:
+    """Whether the metric names its frames (``return@F``, or ``NAME@F`` on a value, at_least or
+    ordering check); other metrics (``steps_to_threshold@V``) are read at the check's budget."""
+    return metric.startswith("return@") or ("@" in metric and kind in ("value", "at_least", "ordering"))
+
+
 def metric_span(metric: str) -> tuple[int | None, int]:
     """The frames a ``NAME@FRAMES`` metric reads: (None, F) for one evaluation, (A, B) for
     ``NAME@A..B``, the mean of the evaluations from A to B (frames as budgets are written:
@@ -369,7 +375,7 @@ def load(path: str | Path) -> Protocol:
         if kind == "steps_to_threshold" and (threshold is None) == (column is None):
             cr.fail("threshold", "a steps_to_threshold check needs a threshold or a threshold_column (one of them)")
         metric, budget = cr.get("metric", str), cr.get("budget", int)
-        if metric.startswith("return@") or ("@" in metric and kind in ("value", "at_least", "ordering")):
+        if reads_frames(metric, kind):
             try:
                 first, last = metric_span(metric)
             except ValueError:

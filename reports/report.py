@@ -118,7 +118,7 @@ def _metric_span(check: protocols.Check) -> tuple[int | None, int]:
     """(start, frames) a metric reads: ``return@100k`` is (None, 100k), one evaluation;
     ``return@80000..100000`` is (80k, 100k), the mean of the evaluations from 80k to 100k frames,
     a steadier read of a noisy curve. Other metrics read at the check's budget."""
-    if check.metric.startswith("return@") or ("@" in check.metric and check.kind in ("value", "at_least", "ordering")):
+    if protocols.reads_frames(check.metric, check.kind):
         return protocols.metric_span(check.metric)
     return None, check.budget
 
