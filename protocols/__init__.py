@@ -26,7 +26,8 @@ from typing import Any
 PROTOCOL_DIR = Path(__file__).parent
 SECTIONS = ("env", "agent", "run")
 TIERS = ("ci", "nightly", "paper")
-VERDICT_STATISTICS = ("mean", "median", "iqm")
+VERDICT_STATISTICS = ("mean", "median")
+"""Statistics a verdict can be decided on: each has an interval of known coverage at few seeds."""
 CHECK_KINDS = ("value", "at_least", "steps_to_threshold", "ordering", "ratio", "cost_ratio")
 
 
@@ -90,6 +91,11 @@ class Expected:
     derivation: str = ""
     spread: float | None = None
     seeds: int | None = None
+    per_seed: tuple[float, ...] = ()
+    """The paper's per-seed values, where its runs are published (official curve files): the
+    verdict then compares our seeds with these, so the paper's own uncertainty counts."""
+    per_seed_censored: tuple[bool, ...] = ()
+    """For per-seed steps-to-threshold values: the seeds that never crossed (censored)."""
 
 
 @dataclass(frozen=True)
@@ -350,6 +356,12 @@ def load(path: str | Path) -> Protocol:
         source = er.get("source", str)
         if not source.strip():
             er.fail("source", "every expected number needs a source")
+        per_seed = er.get("per_seed", list, [])
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in per_seed):
+            er.fail("per_seed", f"expected a list of numbers, got {per_seed!r}")
+        per_censored = er.get("per_seed_censored", list, [])
+        if per_censored and (len(per_censored) != len(per_seed) or not all(isinstance(x, bool) for x in per_censored)):
+            er.fail("per_seed_censored", f"expected {len(per_seed)} booleans, one per per_seed value")
         band = cr.get("band", list, None)
         if band is not None:
             if len(band) != 2 or not all(isinstance(x, (int, float)) for x in band) or band[0] > band[1]:
@@ -386,7 +398,8 @@ def load(path: str | Path) -> Protocol:
             id=cid, kind=kind, arm=arm, task=task, metric=metric,
             budget=budget, statistic=stat,
             expected=Expected(float(ev), source, er.get("derivation", str, ""),
-                              er.get("spread", (int, float), None), er.get("seeds", int, None)),
+                              er.get("spread", (int, float), None), er.get("seeds", int, None),
+                              tuple(float(x) for x in per_seed), tuple(per_censored)),
             band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),
             tiers=ctiers, threshold=None if threshold is None else float(threshold), threshold_column=column,
             other_arm=other, note=cr.get("note", str, ""),

@@ -89,7 +89,7 @@ def drqv2_checks() -> list[dict]:
                 "id": f"drqv2/{task}/return@{tag}", "kind": "value", "arm": "drqv2", "task": task,
                 "metric": f"return@{frame}", "budget": int(frame), "statistic": stat,
                 "expected": {"value": round(value, 1), "spread": round(spread, 1), "seeds": n,
-                             "source": src, "derivation": how},
+                             "source": src, "derivation": how, "per_seed": [float(v) for v in vals]},
                 "band": [round(band[0], 1), round(band[1], 1)],
                 "min_seeds": 3 if label == "final" or frame >= 1_000_000 else 2,
                 "required": True, "tiers": ["paper", "nightly"],
@@ -113,7 +113,9 @@ def drqv2_checks() -> list[dict]:
             "expected": {"value": med, "spread": float(q75 - q25), "seeds": n, "source": src,
                          "derivation": (f"threshold = 80% of the final-frame mean ({_fmt(final_mean)}) rounded "
                                         f"down to 10; per seed the first eval frame reaching it, censored at "
-                                        f"{final} ({censored} of {n} censored); median and IQR over seeds")},
+                                        f"{final} ({censored} of {n} censored); median and IQR over seeds"),
+                         "per_seed": [float(f) for f, _ in crossings],
+                         "per_seed_censored": [bool(c) for _, c in crossings]},
             "band": [lo, hi], "min_seeds": 3, "required": True, "tiers": ["paper", "nightly"],
         })
     return out
@@ -189,7 +191,9 @@ def drq_checks() -> list[dict]:
                                         f"per seed the first eval (every {spacing} env steps) reaching it, "
                                         f"censored at {DRQ_BUDGET} ({censored} of {n} censored); median and "
                                         f"IQR over seeds; band = IQR widened by {spacing} + "
-                                        f"{DRQ_OUR_EVAL_INTERVAL} env steps each side")},
+                                        f"{DRQ_OUR_EVAL_INTERVAL} env steps each side"),
+                         "per_seed": [float(f) for f in frames],
+                         "per_seed_censored": [bool(c) for _, c in crossings]},
             "band": [lo, hi], "min_seeds": 3, "required": True, "tiers": ["paper"],
         })
     return out

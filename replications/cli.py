@@ -113,12 +113,15 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
             raise UsageError(str(e)) from None
     from replications.backends import BackendOptions
 
+    from reports import report as rep
+
+    tier_dir = out / paper / a.tier
+    rep.record_request(tier_dir, {r.spec.arm for r in runs}, {r.spec.task for r in runs},
+                       {r.spec.seed for r in runs}, max(r.spec.budget for r in runs))
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
     statuses = sweep.run(runs, a.backend, workers, quiet=a.quiet, options=options)
     code = EXIT_OK if all(s in ("ok", "skipped") for s in statuses.values()) else EXIT_FAILED
-    tier_dir = out / paper / a.tier
-    from reports import report as rep
 
     report = rep.write(tier_dir)
     s = report["summary"]

@@ -1,56 +1,119 @@
 """Verdicts: did we reproduce a paper's number, did we not, or can we not tell yet?
 
-Every check has three outcomes, never a bare pass/fail. "inconclusive" is the honest answer when
-there are too few usable seeds, the budget was not reached, or our interval straddles the
-tolerance band; it then says roughly how many more seeds would decide it. Failed or diverged seeds
-are never silently dropped: they are counted and named in the reason.
+One decision rule, the equivalence rule: *replicated* only when the whole 95% interval lies
+inside the tolerance band (for an at-least gate: at or above the threshold), *not replicated*
+only when the whole interval lies outside it, *inconclusive* otherwise. Where the paper's seeds
+are published the interval is for our value minus the paper's, so the paper's own uncertainty
+counts, and the band becomes a margin around zero. Orderings ("A beats B") are decided by an
+exact one-sided rank test at 5% each way. The intervals and tests live in reports.inference.
+
+Seeds are accounted for, never filtered. A check reads the seeds its sweep asked for: any that
+is missing, failed or unfinished makes it inconclusive, named. A diverged seed is a result: it
+counts at its last finite evaluation (steps-to-threshold: as never crossing, unless it had), a
+best case for that seed, so a verdict in its arm's favour is withheld while it is there.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from reports import stats
+from reports import inference as I
+from reports.inference import Interval, Reference
 
 Verdict = Literal["replicated", "not_replicated", "inconclusive"]
 REPLICATED: Verdict = "replicated"
 NOT_REPLICATED: Verdict = "not_replicated"
 INCONCLUSIVE: Verdict = "inconclusive"
 
+ALPHA = 0.05
+"""Level of the one-sided ordering tests, each way."""
 MAX_SEEDS = 100
-"""Beyond this many seeds in total we call a check undecidable rather than ask for more."""
+"""Beyond this many seeds in all we call a check undecidable rather than ask for more."""
+
+
+@dataclass(frozen=True)
+class SeedAccount:
+    """What became of each seed a check asked for."""
+
+    asked: tuple[int, ...]
+    diverged: tuple[int, ...] = ()
+    """In the estimate at their last finite evaluation; a best case for them."""
+    failed: tuple[int, ...] = ()
+    missing: tuple[int, ...] = ()
+    """No run directory, or one the report could not read."""
+    unfinished: tuple[int, ...] = ()
+    """Running, interrupted, or stopped before the check's frames."""
+
+    @classmethod
+    def complete(cls, n: int, diverged: int = 0) -> "SeedAccount":
+        """n seeds all read (the last ``diverged`` of them diverged): for callers with bare arrays."""
+        return cls(tuple(range(n)), tuple(range(n - diverged, n)))
+
+    @property
+    def absent(self) -> tuple[int, ...]:
+        return tuple(sorted(self.failed + self.missing + self.unfinished))
+
+    def absent_note(self) -> str:
+        parts = [f"{_seed_list(s)} {what}" for s, what in
+                 ((self.missing, "missing"), (self.failed, "failed"), (self.unfinished, "unfinished")) if s]
+        return "; ".join(parts)
+
+    def as_dict(self) -> dict:
+        return {"asked": len(self.asked), "diverged": list(self.diverged), "failed": list(self.failed),
+                "missing": list(self.missing), "unfinished": list(self.unfinished)}
+
+
+def _seed_list(seeds: tuple[int, ...]) -> str:
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
 
 
 @dataclass(frozen=True)
 class CheckResult:
-    """One check's outcome, in the shape report.json's `observed` and `verdict` need."""
+    """One check's outcome, in the shape report.json's ``observed`` and ``verdict`` need."""
 
     verdict: Verdict
-    """replicated | not_replicated | inconclusive."""
     reason: str
     """One line a reader can act on."""
     value: float
-    """Our point estimate (NaN when nothing usable was measured)."""
+    """Our point estimate (NaN when nothing usable was measured; inf for a censored median)."""
     ci95: tuple[float, float]
-    """Our bootstrap interval of `value`."""
+    """Our 95% interval of ``value`` (one sample); the verdict may use ``difference`` instead."""
     seeds: int
-    """Usable seeds the estimate rests on."""
-    n_failed: int
-    """Seeds that failed or diverged, excluded from the estimate but stated."""
-    more_seeds_needed: int | None
-    """For inconclusive checks: about how many *additional* seeds would decide it; None otherwise
-    or when no sensible number would."""
+    """Seeds whose values are in the estimate (the smaller arm's for two-arm checks)."""
+    interval: str = ""
+    """Which interval or test decided: 'Student-t 95%', 'Welch t 95%, ours minus ...'."""
+    judged: str = ""
+    """What it was judged against, as the rule used it: a band, a margin, a threshold."""
+    difference: tuple[float, float, float] | None = None
+    """(point, lo, hi) of ours minus the paper's, when the paper's seeds are in the comparison."""
+    p_value: float | None = None
+    """Orderings: the one-sided p-value of the claimed direction."""
+    more_seeds_needed: int | None = None
+    """Inconclusive checks: additional seeds that would decide it if our mean and spread held."""
+    accounts: tuple[SeedAccount, ...] = field(default_factory=tuple)
+    """One per arm read (two for orderings and ratios)."""
+    censored: int | None = None
+    """Steps-to-threshold: seeds that never crossed within the budget."""
+
+    @property
+    def n_failed(self) -> int:
+        return sum(len(a.diverged) + len(a.failed) for a in self.accounts)
+
+
+# ----------------------------------------------------------------------------- formatting
 
 
 def _fmt(x: float) -> str:
-    if x is None or not math.isfinite(x):
+    if x is None or math.isnan(x):
         return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
     ax = abs(x)
     if ax >= 1e6:
         return f"{x / 1e6:.3g}M"
@@ -59,260 +122,324 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
-def _interval(lo: float, hi: float) -> str:
-    return f"[{_fmt(lo)}, {_fmt(hi)}]"
+def _end(x: float, open_: bool = False, budget: float | None = None) -> str:
+    if math.isinf(x) and x > 0 and budget is not None:
+        return f">{_fmt(budget)}"
+    return (">" if open_ else "") + _fmt(x)
 
 
-def _usable(samples: ArrayLike, n_failed: int) -> tuple[np.ndarray, int]:
-    """Finite samples, with non-finite ones (a diverged seed's NaN) added to the failed count."""
-    x = np.asarray(samples, dtype=float).ravel()
-    keep = np.isfinite(x)
-    return x[keep], int(n_failed) + int((~keep).sum())
+def _interval(iv: Interval, budget: float | None = None) -> str:
+    return f"[{_end(iv.lo, iv.lo_open, budget)}, {_end(iv.hi, budget=budget)}]"
 
 
-def _failed_note(n_failed: int) -> str:
-    return f"; {n_failed} seed{'s' if n_failed != 1 else ''} failed or diverged and excluded" if n_failed else ""
+def _band(lo: float, hi: float) -> str:
+    return f">= {_fmt(lo)}" if math.isinf(hi) else f"[{_fmt(lo)}, {_fmt(hi)}]"
 
 
-def _gate(n: int, n_failed: int, min_seeds: int, budget_reached: bool) -> str | None:
-    """Why this check cannot be decided at all, or None when it can."""
-    if n < min_seeds:
-        return f"only {n} usable seed{'s' if n != 1 else ''}, {min_seeds} required" + _failed_note(n_failed)
-    if not budget_reached:
-        return "the runs stopped before the protocol's budget" + _failed_note(n_failed)
+def _diverged_note(accounts: tuple[SeedAccount, ...]) -> str:
+    d = [s for a in accounts for s in a.diverged]
+    if not d:
+        return ""
+    return f"; {_seed_list(tuple(d))} diverged, counted at {'its' if len(d) == 1 else 'their'} last finite evaluation"
+
+
+# ----------------------------------------------------------------------------- the rule
+
+
+def equivalence(lo: float, hi: float, b_lo: float, b_hi: float, lo_open: bool = False) -> Verdict:
+    """The one decision rule: inside the band, wholly outside it, or neither."""
+    if math.isnan(lo) or math.isnan(hi):
+        return INCONCLUSIVE
+    if b_lo <= lo and hi <= b_hi:
+        return REPLICATED
+    if hi < b_lo or lo > b_hi or (lo_open and lo >= b_hi):
+        return NOT_REPLICATED
+    return INCONCLUSIVE
+
+
+def _seed_gate(accounts: tuple[SeedAccount, ...], used: tuple[int, ...], min_seeds: int) -> str | None:
+    """Why the seeds alone keep this check from a verdict, or None. ``used``: values per arm."""
+    asked = min(len(a.asked) for a in accounts)
+    if asked < min_seeds:
+        return f"only {asked} seed{'s' if asked != 1 else ''} asked for, {min_seeds} required"
+    notes = [a.absent_note() for a in accounts if a.absent]
+    short = sum(len(a.asked) - len(a.absent) - u for a, u in zip(accounts, used))
+    if short > 0:
+        notes.append(f"{short} without a value")
+    if notes:
+        n = sum(len(a.absent) for a in accounts) + max(short, 0)
+        total = sum(len(a.asked) for a in accounts)
+        return f"{n} of the {total} seeds asked for cannot be read ({'; '.join(notes)})"
     return None
 
 
-def _seeds_to_decide(n: int, ci: tuple[float, float], distance: float) -> int | None:
-    """Additional seeds until the half-width, shrinking as sqrt(n / n'), falls below `distance`.
-
-    A rough planning figure (it assumes the centre stays put), not a power analysis.
-    """
-    half = (ci[1] - ci[0]) / 2.0
-    if not (math.isfinite(half) and math.isfinite(distance)) or distance <= 0 or n <= 0:
+def _more_seeds(n: int, decided_at: Callable[[int], bool] | None) -> int | None:
+    """The fewest additional seeds at which the same rule, fed our current mean and spread,
+    decides: a plug-in planning figure (about even odds), None when none up to MAX_SEEDS does.
+    With the centre fixed the interval only narrows as seeds are added, so once decided a count
+    stays decided, and a bisection finds the first."""
+    lo, hi = max(n, 1) + 1, MAX_SEEDS
+    if decided_at is None or lo > hi or not decided_at(hi):
         return None
-    if half <= 0:
-        return None
-    total = math.ceil(n * (half / distance) ** 2 - 1e-9)
-    total = max(total, n + 1)
-    return total - n if total <= MAX_SEEDS else None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if decided_at(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo - n
 
 
-def _more_note(more: int | None) -> str:
-    return f"; about {more} more seeds would decide it" if more is not None else "; more seeds are unlikely to decide it"
+def _more_note(more: int | None, computed: bool) -> str:
+    if more is not None:
+        return f"; about {more} more seed{'s' if more != 1 else ''} would decide it if our mean and spread held"
+    return f"; even {MAX_SEEDS} seeds with our mean and spread would not decide it" if computed else ""
 
 
-def _banded(
-    value: float,
-    ci: tuple[float, float],
-    expected: float,
-    band: tuple[float, float],
-    n: int,
-    n_failed: int,
-    what: str,
-    higher_is_better: bool = True,
-) -> CheckResult:
-    """The shared rule for a number with a tolerance band around the paper's value."""
-    lo, hi = ci
-    b_lo, b_hi = min(band), max(band)
-    ours = f"{what} {_fmt(value)} {_interval(lo, hi)}"
-    paper = f"paper's band {_interval(b_lo, b_hi)} around {_fmt(expected)}"
-    failed = _failed_note(n_failed)
+@dataclass(frozen=True)
+class _Estimate:
+    """An interval in the units the band is judged in, and how to say it."""
+
+    iv: Interval
+    margin: tuple[float, float]
+    judged: str
+    ours: str
+    """'mean 845 [841, 849]' or 'ours - paper -19.7 [-35.7, -3.7]'."""
+    plug_in: Callable[[int], tuple[float, float]] | None = None
+    """(lo, hi) at n seeds with our mean and spread, for the more-seeds figure."""
+    difference: tuple[float, float, float] | None = None
+    budget: float | None = None
+    """Steps checks: the runs' budget, to say when it stops short of deciding."""
+    budget_at: float | None = None
+    """The same budget in the margin's units (minus the paper's median on a difference)."""
+
+
+def _judge(est: _Estimate, own: Interval, accounts: tuple[SeedAccount, ...], used: tuple[int, ...],
+           min_seeds: int, higher_is_better: bool = True,
+           suspicious: str = "far better than the paper: suspect a counting bug") -> CheckResult:
+    """Apply the seed gate, the equivalence rule and the diverged-seed rule to one estimate."""
+    iv = est.iv
+    m_lo, m_hi = est.margin
 
     def result(verdict: Verdict, reason: str, more: int | None = None) -> CheckResult:
-        return CheckResult(verdict, reason, value, (lo, hi), n, n_failed, more)
+        return CheckResult(verdict, reason, own.value, (own.lo, own.hi), own.n, iv.kind, est.judged,
+                           est.difference, None, more, accounts)
 
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return result(INCONCLUSIVE, f"{what} has no finite interval (paper {_fmt(expected)})" + failed)
-    if b_lo <= lo and hi <= b_hi:
-        return result(REPLICATED, f"{ours} lies inside the {paper}" + failed)
-    if lo <= expected <= hi:
-        # Consistent with the paper, but only a verdict when we are at least as precise as the
-        # band: an interval wider than the band would "replicate" almost anything.
-        if hi - lo <= b_hi - b_lo:
-            return result(REPLICATED, f"{ours} contains the paper's {_fmt(expected)} (band {_interval(b_lo, b_hi)})" + failed)
-        more = _seeds_to_decide(n, ci, (b_hi - b_lo) / 2.0)
-        return result(INCONCLUSIVE, f"{ours} contains the paper's {_fmt(expected)} but is wider than the band "
-                      f"{_interval(b_lo, b_hi)}" + failed + _more_note(more), more)
-    above = lo > b_hi
-    if above or hi < b_lo:
-        better = above == higher_is_better
-        side = "above" if above else "below"
-        tail = ": far better than the paper: suspect a counting bug" if better else ""
-        return result(NOT_REPLICATED, f"{ours} lies wholly {side} the {paper}{tail}" + failed)
-    centre = (lo + hi) / 2.0
-    if b_lo < centre < b_hi:
-        distance = min(centre - b_lo, b_hi - centre)
+    diverged = _diverged_note(accounts)
+    why = _seed_gate(accounts, used, min_seeds)
+    if why:
+        return result(INCONCLUSIVE, f"{why}; {est.ours}" + diverged)
+    if math.isnan(iv.lo) or math.isnan(iv.hi):
+        return result(INCONCLUSIVE, f"nothing finite to judge ({est.ours})" + diverged)
+    verdict = equivalence(iv.lo, iv.hi, m_lo, m_hi, iv.lo_open)
+    if verdict == REPLICATED:
+        if any(a.diverged for a in accounts):
+            return result(INCONCLUSIVE, f"{est.ours} lies inside {est.judged}, but a diverged seed's carried value is "
+                                        "a best case for it, so no replication is claimed" + diverged)
+        return result(REPLICATED, f"{est.ours} lies inside {est.judged}" + diverged)
+    if verdict == NOT_REPLICATED:
+        above = iv.lo > m_hi or (iv.lo_open and iv.lo >= m_hi)
+        tail = f": {suspicious}" if above == higher_is_better else ""
+        return result(NOT_REPLICATED, f"{est.ours} lies wholly {'above' if above else 'below'} {est.judged}{tail}"
+                      + diverged)
+    if iv.needs > iv.n:
+        more = iv.needs - iv.n
+        return result(INCONCLUSIVE, f"{est.ours}: {iv.kind}" + diverged + f"; at least {more} more "
+                      f"seed{'s' if more != 1 else ''} needed", more)
+    if math.isinf(iv.hi) and est.budget_at is not None and est.budget_at < m_hi:
+        reason = (f"{est.ours} straddles {est.judged}: the runs' budget ({_fmt(est.budget)}) stops short of "
+                  "deciding, the median may lie beyond it")
+        return result(INCONCLUSIVE, reason + diverged)
+    more = _more_seeds(own.n, None if est.plug_in is None else
+                       lambda n2: equivalence(*est.plug_in(n2), m_lo, m_hi) != INCONCLUSIVE)
+    side = "is unbounded and straddles" if not iv.bounded else "straddles"
+    return result(INCONCLUSIVE, f"{est.ours} {side} {est.judged}" + diverged + _more_note(more, est.plug_in is not None),
+                  more)
+
+
+# ----------------------------------------------------------------------------- value checks
+
+
+def _usable(samples: ArrayLike) -> np.ndarray:
+    x = np.asarray(samples, dtype=float).ravel()
+    return x[np.isfinite(x)]
+
+
+def _accounts(account: SeedAccount | None, n: int) -> tuple[SeedAccount, ...]:
+    return (account if account is not None else SeedAccount.complete(n),)
+
+
+def _own_interval(x: np.ndarray, statistic: str) -> Interval:
+    if statistic == "median":
+        return I.median_interval(x)
+    if statistic != "mean":
+        raise ValueError(f"unknown verdict statistic {statistic!r}; expected mean or median")
+    return I.t_interval(x)
+
+
+def value_check(samples: ArrayLike, expected: float | Reference, band: tuple[float, float],
+                statistic: str = "mean", min_seeds: int = 2, account: SeedAccount | None = None) -> CheckResult:
+    """A paper's number (e.g. return@100k) against our seeds.
+
+    With the paper's seeds (or its mean and sd over n seeds) the interval is Welch's for our mean
+    minus theirs (medians: order statistics, Bonferroni), judged against the band as a margin
+    around zero; with a bare published value, our own interval against the band.
+    """
+    ref = expected if isinstance(expected, Reference) else Reference(float(expected))
+    x = _usable(samples)
+    own = _own_interval(x, statistic)
+    b_lo, b_hi = min(band), max(band)
+    stat = statistic
+    if ref.has_spread and (statistic == "mean" or ref.samples):
+        d_lo, d_hi = b_lo - ref.value, b_hi - ref.value
+        if statistic == "mean":
+            iv = I.welch_interval(x, ref)
+            sd = float(x.std(ddof=1)) if x.size > 1 else math.nan
+            plug = (lambda n2: I.welch_from_moments(own.value, sd, n2, ref)) if x.size > 1 else None
+        else:
+            iv, plug = I.median_difference_interval(x, None, ref), None
+        judged = (f"the margin [{_fmt(d_lo)}, {_fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's "
+                  f"{_fmt(ref.value)})")
+        ours = f"ours - paper {_fmt(iv.value)} {_interval(iv)} ({stat} {_fmt(own.value)})"
+        est = _Estimate(iv, (d_lo, d_hi), judged, ours, plug, (iv.value, iv.lo, iv.hi))
     else:
-        distance = max(b_lo - centre, centre - b_hi)
-    more = _seeds_to_decide(n, ci, distance)
-    return result(INCONCLUSIVE, f"{ours} straddles an edge of the {paper}" + failed + _more_note(more), more)
+        sd = float(x.std(ddof=1)) if x.size > 1 else math.nan
+        plug = (lambda n2: I.t_from_moments(own.value, sd, n2)) if statistic == "mean" and x.size > 1 else None
+        note = "" if ref.has_spread or statistic == "median" else "; the paper publishes no spread, its value taken as exact"
+        judged = f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}{note}"
+        est = _Estimate(own, (b_lo, b_hi), judged, f"{stat} {_fmt(own.value)} {_interval(own)}", plug)
+    return _judge(est, own, _accounts(account, x.size), (int(x.size),), min_seeds)
 
 
-def _undecided(reason: str, value: float, ci: tuple[float, float], n: int, n_failed: int) -> CheckResult:
-    return CheckResult(INCONCLUSIVE, reason, value, ci, n, n_failed, None)
+def at_least_check(samples: ArrayLike, threshold: float, statistic: str = "mean", min_seeds: int = 2,
+                   account: SeedAccount | None = None) -> CheckResult:
+    """A one-sided gate on our own measured numbers, e.g. the ci tier's "return >= X"."""
+    x = _usable(samples)
+    own = _own_interval(x, statistic)
+    sd = float(x.std(ddof=1)) if x.size > 1 else math.nan
+    plug = (lambda n2: I.t_from_moments(own.value, sd, n2)) if statistic == "mean" and x.size > 1 else None
+    est = _Estimate(own, (float(threshold), math.inf), f">= {_fmt(threshold)}",
+                    f"{statistic} {_fmt(own.value)} {_interval(own)}", plug)
+    return _judge(est, own, _accounts(account, x.size), (int(x.size),), min_seeds)
 
 
-def _name(statistic: str | Callable) -> str:
-    return statistic if isinstance(statistic, str) else getattr(statistic, "__name__", "statistic")
-
-
-def value_check(
-    samples: ArrayLike,
-    expected: float,
-    band: tuple[float, float],
-    statistic: str | Callable = "mean",
-    min_seeds: int = 3,
-    budget_reached: bool = True,
-    n_failed: int = 0,
-    seed: int | np.random.Generator = 0,
-    n_resamples: int = 10_000,
-) -> CheckResult:
-    """A paper's number (e.g. return@100k) against our seeds' bootstrap interval.
-
-    Replicated when our interval lies inside the band, or contains the paper's value and is no
-    wider than the band; not replicated when our interval misses the band entirely.
-    """
-    x, n_failed = _usable(samples, n_failed)
-    value, lo, hi = stats.bootstrap_ci(x, statistic, n_resamples, 0.95, seed)
-    why = _gate(x.size, n_failed, min_seeds, budget_reached)
-    if why:
-        return _undecided(why, value, (lo, hi), x.size, n_failed)
-    return _banded(value, (lo, hi), expected, band, x.size, n_failed, _name(statistic))
-
-
-def at_least_check(
-    samples: ArrayLike,
-    threshold: float,
-    statistic: str | Callable = "mean",
-    min_seeds: int = 3,
-    budget_reached: bool = True,
-    n_failed: int = 0,
-    seed: int | np.random.Generator = 0,
-    n_resamples: int = 10_000,
-) -> CheckResult:
-    """One-sided gate on our own measured numbers, e.g. the CI tier's "return >= X"."""
-    x, n_failed = _usable(samples, n_failed)
-    value, lo, hi = stats.bootstrap_ci(x, statistic, n_resamples, 0.95, seed)
-    why = _gate(x.size, n_failed, min_seeds, budget_reached)
-    if why:
-        return _undecided(why, value, (lo, hi), x.size, n_failed)
-    ours = f"{_name(statistic)} {_fmt(value)} {_interval(lo, hi)}"
-    failed = _failed_note(n_failed)
-    if lo >= threshold:
-        return CheckResult(REPLICATED, f"{ours} is wholly >= {_fmt(threshold)}" + failed, value, (lo, hi), x.size, n_failed, None)
-    if hi < threshold:
-        return CheckResult(NOT_REPLICATED, f"{ours} is wholly < {_fmt(threshold)}" + failed, value, (lo, hi), x.size, n_failed, None)
-    more = _seeds_to_decide(x.size, (lo, hi), abs((lo + hi) / 2.0 - threshold))
-    reason = f"{ours} straddles {_fmt(threshold)}" + failed + _more_note(more)
-    return CheckResult(INCONCLUSIVE, reason, value, (lo, hi), x.size, n_failed, more)
-
-
-def ordering_check(
-    a_samples: ArrayLike,
-    b_samples: ArrayLike,
-    names: tuple[str, str] = ("A", "B"),
-    min_seeds: int = 3,
-    budget_reached: bool = True,
-    n_failed: int = 0,
-    seed: int | np.random.Generator = 0,
-    n_resamples: int = 10_000,
-) -> CheckResult:
-    """A claim "arm A beats arm B", judged on the probability of improvement P(A > B).
-
-    `seeds` is the smaller arm's usable count, since that limits the comparison.
-    """
-    a, n_failed = _usable(a_samples, n_failed)
-    b, n_failed = _usable(b_samples, n_failed)
-    n = min(a.size, b.size)
-    value, lo, hi = stats.probability_of_improvement_ci(a, b, n_resamples, 0.95, seed)
-    why = _gate(n, n_failed, min_seeds, budget_reached)
-    if why:
-        return _undecided(why, value, (lo, hi), n, n_failed)
-    name_a, name_b = names
-    ours = f"P({name_a} > {name_b}) {_fmt(value)} {_interval(lo, hi)}"
-    failed = _failed_note(n_failed)
-    if lo > 0.5:
-        return CheckResult(REPLICATED, f"{ours} lies above 0.5" + failed, value, (lo, hi), n, n_failed, None)
-    if hi < 0.5:
-        reason = f"{ours} lies below 0.5: {name_b} beats {name_a}" + failed
-        return CheckResult(NOT_REPLICATED, reason, value, (lo, hi), n, n_failed, None)
-    more = _seeds_to_decide(n, (lo, hi), abs((lo + hi) / 2.0 - 0.5))
-    reason = f"{ours} straddles 0.5" + failed + _more_note(more)
-    return CheckResult(INCONCLUSIVE, reason, value, (lo, hi), n, n_failed, more)
-
-
-def ratio_check(
-    a_samples: ArrayLike,
-    b_samples: ArrayLike,
-    expected_ratio: float,
-    band: tuple[float, float],
-    names: tuple[str, str] = ("A", "B"),
-    min_seeds: int = 3,
-    budget_reached: bool = True,
-    n_failed: int = 0,
-    seed: int | np.random.Generator = 0,
-    n_resamples: int = 10_000,
-) -> CheckResult:
+def ratio_check(a_samples: ArrayLike, b_samples: ArrayLike, expected_ratio: float, band: tuple[float, float],
+                names: tuple[str, str] = ("A", "B"), min_seeds: int = 2, account_a: SeedAccount | None = None,
+                account_b: SeedAccount | None = None) -> CheckResult:
     """A ratio of means (data efficiency, wall time) against the paper's, with a band.
 
-    The wording "far better" assumes a larger ratio is the paper's favourable direction; pass the
-    arms so that holds (e.g. REDQ return / SAC return, SAC wall time / REDQ wall time).
+    "Far better" assumes a larger ratio is the paper's favourable direction; pass the arms so
+    that holds (REDQ return / SAC return, SAC steps / REDQ steps).
     """
-    a, n_failed = _usable(a_samples, n_failed)
-    b, n_failed = _usable(b_samples, n_failed)
-    n = min(a.size, b.size)
-    value, lo, hi = stats.ratio_of_means_ci(a, b, n_resamples, 0.95, seed)
-    why = _gate(n, n_failed, min_seeds, budget_reached)
+    a, b = _usable(a_samples), _usable(b_samples)
+    iv = I.fieller_interval(a, b)
+    b_lo, b_hi = min(band), max(band)
+    accounts = _accounts(account_a, a.size) + _accounts(account_b, b.size)
+    est = _Estimate(iv, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(expected_ratio)}",
+                    f"mean {names[0]} / mean {names[1]} {_fmt(iv.value)} {_interval(iv)}")
+    return _judge(est, iv, accounts, (int(a.size), int(b.size)), min_seeds)
+
+
+def ordering_check(a_samples: ArrayLike, b_samples: ArrayLike, names: tuple[str, str] = ("A", "B"),
+                   min_seeds: int = 2, account_a: SeedAccount | None = None, account_b: SeedAccount | None = None,
+                   seed: int = 0) -> CheckResult:
+    """A claim "arm A beats arm B": replicated when a one-sided exact rank test (Mann-Whitney)
+    shows A > B at 5%, not replicated when it shows B > A at 5%, inconclusive otherwise. The value
+    is the probability of improvement P(A > B) (rliable's); ``seeds`` the smaller arm's count."""
+    a, b = _usable(a_samples), _usable(b_samples)
+    name_a, name_b = names
+    n = int(min(a.size, b.size))
+    accounts = _accounts(account_a, a.size) + _accounts(account_b, b.size)
+    from reports.stats import probability_of_improvement
+
+    poi = probability_of_improvement(a, b) if n else math.nan
+    p_gt = I.rank_test_greater(a, b, seed) if n else math.nan
+    p_lt = I.rank_test_greater(b, a, seed) if n else math.nan
+    kind = f"exact one-sided Mann-Whitney test at {ALPHA:.0%} each way"
+    ours = f"P({name_a} > {name_b}) {_fmt(poi)} (one-sided p {_fmt(p_gt)}, {a.size} vs {b.size} seeds)"
+    judged = f"{name_a} > {name_b} at p <= {ALPHA:g}"
+
+    def result(verdict: Verdict, reason: str) -> CheckResult:
+        return CheckResult(verdict, reason, poi, (math.nan, math.nan), n, kind, judged, None,
+                           None if math.isnan(p_gt) else p_gt, None, accounts)
+
+    diverged = _diverged_note(accounts)
+    why = _seed_gate(accounts, (int(a.size), int(b.size)), min_seeds)
     if why:
-        return _undecided(why, value, (lo, hi), n, n_failed)
-    return _banded(value, (lo, hi), expected_ratio, band, n, n_failed, f"mean {names[0]} / mean {names[1]}")
+        return result(INCONCLUSIVE, f"{why}; {ours}" + diverged)
+    floor = I.smallest_p(a.size, b.size)
+    if floor > ALPHA:
+        return result(INCONCLUSIVE, f"no ordering can be shown with {a.size} against {b.size} seeds: the smallest "
+                      f"one-sided p-value a rank test reaches is {floor:.3g} > {ALPHA:g}; {ours}" + diverged)
+    if p_gt <= ALPHA:
+        if accounts[0].diverged:
+            return result(INCONCLUSIVE, f"{ours}, but {name_a} has diverged seeds counted at a best case" + diverged)
+        return result(REPLICATED, f"{ours}: {name_a} beats {name_b}" + diverged)
+    if p_lt <= ALPHA:
+        if len(accounts) > 1 and accounts[1].diverged:
+            return result(INCONCLUSIVE, f"{ours}, {name_b} ahead, but {name_b} has diverged seeds counted at a "
+                          "best case" + diverged)
+        return result(NOT_REPLICATED, f"{ours}: {name_b} beats {name_a} (p {_fmt(p_lt)})" + diverged)
+    return result(INCONCLUSIVE, f"{ours}: no ordering shown either way" + diverged)
 
 
-def steps_to_threshold_check(
-    values: ArrayLike,
-    censored: ArrayLike,
-    expected: float,
-    band: tuple[float, float],
-    budget: float,
-    min_seeds: int = 3,
-    budget_reached: bool = True,
-    n_failed: int = 0,
-    seed: int | np.random.Generator = 0,
-    n_resamples: int = 10_000,
-) -> CheckResult:
-    """Env steps to reach a return threshold, with runs that never reached it censored.
+# ----------------------------------------------------------------------------- steps to threshold
 
-    Fewer steps is better here, so "far better than the paper" means our interval lies below the
-    band. Censored runs count at the budget, which biases our interval low (towards "faster").
+
+def steps_to_threshold_check(values: ArrayLike, censored: ArrayLike, expected: float | Reference,
+                             band: tuple[float, float], budget: float, min_seeds: int = 2,
+                             account: SeedAccount | None = None, statistic: str = "median") -> CheckResult:
+    """Env steps to reach a return threshold, over seeds, with seeds that never crossed censored.
+
+    A censored seed is only known to lie beyond the budget (printed '>125k'). The median's
+    interval comes from order statistics and may run beyond the budget; with the paper's per-seed
+    crossings it is for our median minus theirs (Bonferroni). A mean (Student-t, clipped at 0
+    steps) needs every seed to have crossed: a censored seed's steps are unknown, so no interval
+    bounds the mean. Fewer steps is better: "far better than the paper" is below the band.
     """
+    ref = expected if isinstance(expected, Reference) else Reference(float(expected))
     t = np.asarray(values, dtype=float).ravel()
     c = np.asarray(censored, dtype=bool).ravel()
     if t.shape != c.shape:
         raise ValueError(f"values and censored differ in length: {t.size} vs {c.size}")
     keep = np.isfinite(t)
     t, c = t[keep], c[keep]
-    n_failed = int(n_failed) + int((~keep).sum())
-    n, k = int(t.size), int(c.sum())
-    summary = stats.censored_summary(t, c, budget, n_resamples, 0.95, seed)
-    value, ci = summary.median, summary.ci95
-    why = _gate(n, n_failed, min_seeds, budget_reached)
-    if why:
-        return _undecided(why, value, ci, n, n_failed)
     b_lo, b_hi = min(band), max(band)
-    failed = _failed_note(n_failed)
-    censored_note = f"; {k} of {n} seeds censored at the budget" if k else ""
-    if budget < b_lo:
-        reason = f"budget {_fmt(budget)} is below the {_interval(b_lo, b_hi)} band of the paper's {_fmt(expected)}"
-        return _undecided(reason + failed, value, ci, n, n_failed)
-    if summary.median_censored:
-        if expected <= budget and b_lo < budget:  # the paper got there within the budget; ours did not
-            reason = (
-                f"{k} of {n} seeds never reached the threshold within {_fmt(budget)} steps"
-                f" (paper {_fmt(expected)})" + failed
-            )
-            return CheckResult(NOT_REPLICATED, reason, value, ci, n, n_failed, None)
-        reason = f"median beyond the budget {_fmt(budget)}, as is the paper's {_fmt(expected)}" + failed
-        return _undecided(reason, value, ci, n, n_failed)
-    res = _banded(value, ci, expected, (b_lo, b_hi), n, n_failed, "median steps", higher_is_better=False)
-    return CheckResult(res.verdict, res.reason + censored_note, value, ci, n, n_failed, res.more_seeds_needed)
+    k = int(c.sum())
+    cens = f", {k} of {t.size} seeds censored at >{_fmt(budget)}" if k else ""
+    accounts = _accounts(account, t.size)
+    if statistic == "mean" and not k:
+        own = I.t_interval(t)
+        own = replace(own, lo=max(own.lo, 0.0))  # steps are never negative: the clip keeps coverage
+        sd = float(t.std(ddof=1)) if t.size > 1 else math.nan
+
+        def plug(n2: int) -> tuple[float, float]:
+            lo, hi = I.t_from_moments(own.value, sd, n2)
+            return max(lo, 0.0), hi
+
+        est = _Estimate(own, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}",
+                        f"mean steps {_fmt(own.value)} {_interval(own)}", plug if t.size > 1 else None)
+        return replace(_judge(est, own, accounts, (int(t.size),), min_seeds, higher_is_better=False), censored=0)
+    # A median, or a mean with censored seeds: their steps are unknown, so the median decides.
+    instead = "; the mean of censored steps is unknown, so the median decides" if statistic == "mean" else ""
+    own = I.median_interval(t, c)
+    value = _end(own.value, budget=budget)
+    if ref.samples:
+        iv = I.median_difference_interval(t, c, ref)
+        d_lo, d_hi = b_lo - ref.value, b_hi - ref.value
+        judged = (f"the margin [{_fmt(d_lo)}, {_fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's median "
+                  f"{_fmt(ref.value)})")
+        ours = f"median steps {value}{cens}{instead}; ours - paper {_interval(iv)}"
+        est = _Estimate(iv, (d_lo, d_hi), judged, ours, None, (iv.value, iv.lo, iv.hi), budget, budget - ref.value)
+    else:
+        judged = f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}"
+        est = _Estimate(own, (b_lo, b_hi), judged, f"median steps {value} {_interval(own, budget)}{cens}{instead}",
+                        None, None, budget, budget)
+    return replace(_judge(est, own, accounts, (int(t.size),), min_seeds, higher_is_better=False), censored=k)
+
+
+def display(res: CheckResult, budget: float | None = None) -> str:
+    """'845 [841, 849]', or '>125k' for a median beyond the budget."""
+    if math.isinf(res.value) and res.value > 0:
+        return f">{_fmt(budget)}" if budget is not None else "beyond the budget"
+    return f"{_fmt(res.value)} [{_end(res.ci95[0])}, {_end(res.ci95[1], budget=budget)}]"

@@ -11,7 +11,8 @@ import json
 import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +84,48 @@ def sweep_dirs(root: Path) -> list[Path]:
     return sorted(found)
 
 
+# ------------------------------------------------------------------- what the sweep asked for
+SWEEP_RECORD = "sweep.json"
+
+
+def record_request(tier_dir: Path, arms, tasks, seeds, budget: int) -> None:
+    """Append what one ``replicate PAPER`` invocation asked for to TIER/sweep.json, so the report
+    can name the seeds that never produced a run (a sweep that stopped early, a lost node)."""
+    path = tier_dir / SWEEP_RECORD
+    requests = read_requests(tier_dir)
+    requests.append({"arms": sorted(arms), "tasks": sorted(tasks), "seeds": sorted(int(s) for s in seeds),
+                     "budget": int(budget), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    tier_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"requests": requests}, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def read_requests(tier_dir: Path) -> list[dict]:
+    try:
+        data = json.loads((tier_dir / SWEEP_RECORD).read_text())
+        return [r for r in data.get("requests", []) if isinstance(r, dict)]
+    except (OSError, ValueError, AttributeError):
+        return []
+
+
+def asked_seeds(tier_dir: Path, proto: protocols.Protocol, tier: str, runs: list[Run]) -> dict[tuple[str, str], tuple[int, ...]]:
+    """(arm, task) -> the seeds a check there must read: those the sweep's requests named (the
+    tier's own seeds where no request covers the pair), plus any seed that has a run."""
+    out: dict[tuple[str, str], set[int]] = defaultdict(set)
+    for req in read_requests(tier_dir):
+        for arm in req.get("arms", []):
+            for task in req.get("tasks", []):
+                out[(arm, task)].update(int(s) for s in req.get("seeds", []))
+    tier_seeds = set(proto.tiers[tier].seeds) if tier in proto.tiers else set()
+    for r in runs:
+        if (r.arm, r.task) not in out:
+            out[(r.arm, r.task)] = set(tier_seeds)
+    for r in runs:
+        out[(r.arm, r.task)].add(r.seed)
+    return {k: tuple(sorted(v)) for k, v in out.items()}
+
+
 # ------------------------------------------------------------------- per-check samples
 def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean",
               start: int | None = None) -> float | None:
@@ -98,6 +141,27 @@ def _value_at(run: Run, frames: int, eval_every: int, column: str = "return_mean
     if abs(float(best["env_steps"]) - frames) > max(eval_every // 2, 1) or not best.get(column):
         return None
     return float(best[column])
+
+
+def _carried(run: Run, frames: int, column: str = "return_mean", start: int | None = None) -> float | None:
+    """A diverged run's value: its evaluations up to ``frames`` (the window's mean for a window
+    metric), else its last finite evaluation before them, carried forward."""
+    rows = [(float(r["env_steps"]), _float(r.get(column))) for r in run.evals]
+    rows = [(f, v) for f, v in rows if f <= frames and math.isfinite(v)]
+    if not rows:
+        return None
+    if start is not None:
+        window = [v for f, v in rows if f >= start]
+        if window:
+            return float(np.mean(window))
+    return rows[-1][1]
+
+
+def _float(x) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def _first_crossing(run: Run, threshold, budget: int) -> tuple[float, bool]:
@@ -123,86 +187,132 @@ def _metric_span(check: protocols.Check) -> tuple[int | None, int]:
     return None, check.budget
 
 
-def evaluate_check(check: protocols.Check, runs: list[Run], seed: int = 0) -> tuple[C.CheckResult, dict]:
-    def pick(arm):
-        rs = [r for r in runs if r.arm == arm and r.task == check.task]
-        usable = [r for r in rs if r.status == "ok"]
-        failed = [r for r in rs if r.status in ("diverged", "failed")]
-        return rs, usable, failed
+def reference(e: protocols.Expected) -> C.Reference:
+    """The paper's side of a check: its seeds where published, else its mean, sd and seed count."""
+    return C.Reference(e.value, e.spread, e.seeds, e.per_seed, e.per_seed_censored)
 
-    rs, usable, failed = pick(check.arm)
+
+def _read_arm(runs: list[Run], arm: str, task: str, asked: tuple[int, ...], needed: int,
+              read: Callable[[Run, bool], object]) -> tuple[list, C.SeedAccount]:
+    """The values of every asked seed of (arm, task) and what became of the others. ``read(run,
+    diverged)`` gives a run's value (None: it has none); ``needed``: frames a finished run must
+    have reached to count."""
+    by_seed = {r.seed: r for r in runs if r.arm == arm and r.task == task}
+    values, diverged, failed, missing, unfinished = [], [], [], [], []
+    for s in asked:
+        r = by_seed.get(s)
+        if r is None:
+            missing.append(s)
+        elif r.status == "failed":
+            failed.append(s)
+        elif r.status == "diverged":
+            diverged.append(s)
+            v = read(r, True)
+            if v is not None:
+                values.append(v)
+        elif r.status == "ok" and r.reached >= needed:
+            v = read(r, False)
+            if v is None:
+                unfinished.append(s)
+            else:
+                values.append(v)
+        else:
+            unfinished.append(s)
+    return values, C.SeedAccount(tuple(asked), tuple(diverged), tuple(failed), tuple(missing), tuple(unfinished))
+
+
+def evaluate_check(check: protocols.Check, runs: list[Run], asked: dict[tuple[str, str], tuple[int, ...]],
+                   seed: int = 0) -> C.CheckResult:
+    rs = [r for r in runs if r.arm == check.arm and r.task == check.task]
     eval_every = int(rs[0].manifest["settings"]["run"].get("eval_every_frames", 10_000)) if rs else 10_000
     start, frames = _metric_span(check)
-    reached = bool(usable) and all(r.reached >= check.budget for r in usable)
-    extra = {"seeds_total": len(rs), "failed": len(failed), "running": sum(r.status == "running" for r in rs)}
-    if check.kind in ("value", "at_least"):
-        vals = [_value_at(r, frames, eval_every, _metric_column(check), start) for r in usable]
-        samples = [v for v in vals if v is not None] + [math.nan] * len(failed)
+    seeds_a = asked.get((check.arm, check.task), ())
+    seeds_b = asked.get((check.other_arm, check.task), ()) if check.other_arm else ()
+    if check.kind in ("value", "at_least", "ordering") or (check.kind == "ratio" and check.threshold is None):
+        col = _metric_column(check)
+
+        def read(r: Run, diverged: bool):
+            return _carried(r, frames, col, start) if diverged else _value_at(r, frames, eval_every, col, start)
+
+        a, acc_a = _read_arm(runs, check.arm, check.task, seeds_a, frames, read)
         if check.kind == "value":
-            res = C.value_check(samples, check.expected.value, check.band, check.statistic, check.min_seeds,
-                                reached, 0, seed)
-        else:
-            res = C.at_least_check(samples, check.threshold if check.threshold is not None else check.expected.value,
-                                   check.statistic, check.min_seeds, reached, 0, seed)
-        return res, extra
-    if check.kind == "steps_to_threshold":
-        col = check.threshold_column
-        if col and any(col not in e for r in usable for e in r.evals):
-            reason = f"eval.csv has no {col!r} column to read the threshold from"
-            return C.CheckResult(C.INCONCLUSIVE, reason, math.nan, (math.nan, math.nan), 0, len(failed), None), extra
-
-        def threshold(r: Run):
-            return check.threshold if col is None else [v for _, v in r.curve(col)]
-
-        pairs = [_first_crossing(r, threshold(r), check.budget) for r in usable]
-        budget = min([r.reached for r in usable] + [check.budget]) if usable else check.budget
-        res = C.steps_to_threshold_check([p[0] for p in pairs] + [math.nan] * len(failed),
-                                         [p[1] for p in pairs] + [False] * len(failed), check.expected.value,
-                                         check.band, budget, check.min_seeds, reached, 0, seed)
-        extra["censored"] = int(sum(p[1] for p in pairs))
-        return res, extra
-    _, usable_b, failed_b = pick(check.other_arm)
-    if check.kind == "ratio" and check.threshold is not None:
-        return _steps_ratio(check, usable, usable_b, len(failed) + len(failed_b), extra, seed)
-    reached = reached and bool(usable_b) and all(r.reached >= check.budget for r in usable_b)
+            return C.value_check(a, reference(check.expected), check.band, check.statistic, check.min_seeds, acc_a)
+        if check.kind == "at_least":
+            thr = check.threshold if check.threshold is not None else check.expected.value
+            return C.at_least_check(a, thr, check.statistic, check.min_seeds, acc_a)
+        b, acc_b = _read_arm(runs, check.other_arm, check.task, seeds_b, frames, read)
+        if check.kind == "ordering":
+            return C.ordering_check(a, b, (check.arm, check.other_arm), check.min_seeds, acc_a, acc_b, seed)
+        return C.ratio_check(a, b, check.expected.value, check.band, (check.arm, check.other_arm),
+                             check.min_seeds, acc_a, acc_b)
     if check.kind == "cost_ratio":
-        a = [float(r.done["wall_s"]) for r in usable]
-        b = [float(r.done["wall_s"]) for r in usable_b]
-        res = C.ratio_check(a, b, check.expected.value, check.band, (check.arm, check.other_arm),
-                            check.min_seeds, reached, len(failed) + len(failed_b), seed)
-        return res, extra
-    col = _metric_column(check)
-    a = [v for v in (_value_at(r, frames, eval_every, col, start) for r in usable) if v is not None]
-    b = [v for v in (_value_at(r, frames, eval_every, col, start) for r in usable_b) if v is not None]
-    if check.kind == "ordering":
-        res = C.ordering_check(a, b, (check.arm, check.other_arm), check.min_seeds, reached,
-                               len(failed) + len(failed_b), seed)
-    else:
-        res = C.ratio_check(a, b, check.expected.value, check.band, (check.arm, check.other_arm),
-                            check.min_seeds, reached, len(failed) + len(failed_b), seed)
-    return res, extra
+        def wall(r: Run, diverged: bool):
+            return None if diverged else _float((r.done or {}).get("wall_s"))
+
+        a, acc_a = _read_arm(runs, check.arm, check.task, seeds_a, check.budget, wall)
+        b, acc_b = _read_arm(runs, check.other_arm, check.task, seeds_b, check.budget, wall)
+        return C.ratio_check(a, b, check.expected.value, check.band, (check.arm, check.other_arm),
+                             check.min_seeds, acc_a, acc_b)
+    col = check.threshold_column
+    if col and any(col not in e for r in rs for e in r.evals):
+        reason = f"eval.csv has no {col!r} column to read the threshold from"
+        return C.CheckResult(C.INCONCLUSIVE, reason, math.nan, (math.nan, math.nan), 0)
+
+    def crossing(r: Run, diverged: bool):
+        thr = check.threshold if col is None else [v for _, v in r.curve(col)]
+        t, censored = _first_crossing(r, thr, check.budget)
+        return (t, censored) if not (diverged and censored) else (float(check.budget), True)
+
+    # A finished run is read whatever its budget: one that stopped short of the check's budget
+    # without crossing is censored where it stopped (the arms of a ratio run to their own budgets).
+    a, acc_a = _read_arm(runs, check.arm, check.task, seeds_a, 0, crossing)
+    if check.kind == "steps_to_threshold":
+        return C.steps_to_threshold_check([t for t, _ in a], [c for _, c in a], reference(check.expected),
+                                          check.band, check.budget, check.min_seeds, acc_a, check.statistic)
+    b, acc_b = _read_arm(runs, check.other_arm, check.task, seeds_b, 0, crossing)
+    return _steps_ratio(check, a, b, acc_a, acc_b)
 
 
-def _steps_ratio(check: protocols.Check, usable: list[Run], usable_b: list[Run], n_failed: int, extra: dict,
-                 seed: int) -> tuple[C.CheckResult, dict]:
-    """Data efficiency: mean steps-to-threshold of ``arm`` over ``other_arm``, each run's first
-    crossing read from its own curve (the arms may have run to different budgets). A run that never
-    crossed counts at its budget, never dropped, which makes the ratio a bound: inconclusive."""
-    def crossings(rs):
-        return [_first_crossing(r, check.threshold, check.budget) for r in rs]
-
-    a, b = crossings(usable), crossings(usable_b)
+def _steps_ratio(check: protocols.Check, a: list, b: list, acc_a: C.SeedAccount, acc_b: C.SeedAccount) -> C.CheckResult:
+    """Data efficiency: mean steps-to-threshold of ``arm`` over ``other_arm``. A run that never
+    crossed counts at the check's budget, never dropped, which makes the ratio only a bound:
+    inconclusive then."""
     res = C.ratio_check([t for t, _ in a], [t for t, _ in b], check.expected.value, check.band,
-                        (check.arm, check.other_arm), check.min_seeds, True, n_failed, seed)
+                        (check.arm, check.other_arm), check.min_seeds, acc_a, acc_b)
     ca, cb = sum(c for _, c in a), sum(c for _, c in b)
-    extra["censored"] = int(ca + cb)
     if (ca or cb) and res.verdict != C.INCONCLUSIVE:
         which = "; ".join(f"{k} of {n} {arm} runs" for k, n, arm in ((ca, len(a), check.arm), (cb, len(b), check.other_arm)) if k)
         bound = "a lower bound on" if not cb else "an upper bound on" if not ca else "no bound on"
-        reason = (f"{which} never reached {_fmt(check.threshold)} and count at their budget, so the ratio "
+        reason = (f"{which} never reached {_fmt(check.threshold)} and count at the budget, so the ratio "
                   f"{_fmt(res.value)} is {bound} the true one (paper {_fmt(check.expected.value)})")
-        res = C.CheckResult(C.INCONCLUSIVE, reason, res.value, res.ci95, res.seeds, res.n_failed, None)
-    return res, extra
+        res = replace(res, verdict=C.INCONCLUSIVE, reason=reason)
+    return res
+
+
+def _row(check: protocols.Check, res: C.CheckResult) -> dict:
+    """One report.json check row: the contract's fields, plus how it was judged and its seeds."""
+    accounts = [a.as_dict() for a in res.accounts]
+    first = accounts[0] if accounts else {"asked": 0, "diverged": [], "failed": [], "missing": [], "unfinished": []}
+    diff = res.difference
+    return {
+        "id": check.id, "kind": check.kind, "arm": check.arm, "task": check.task, "metric": check.metric,
+        "expected": {"value": check.expected.value, "spread": check.expected.spread,
+                     "seeds": check.expected.seeds, "source": check.expected.source,
+                     "derivation": check.expected.derivation, "per_seed": len(check.expected.per_seed) or None},
+        "band": list(check.band) if check.band else None,
+        "threshold": check.threshold, "threshold_column": check.threshold_column,
+        "other_arm": check.other_arm, "statistic": check.statistic,
+        "observed": {"value": _num(res.value), "ci95": [_num(res.ci95[0]), _num(res.ci95[1])],
+                     "display": C.display(res, check.budget if check.kind == "steps_to_threshold" else None),
+                     "seeds": res.seeds, "failed": res.n_failed, "asked": first["asked"],
+                     "diverged": first["diverged"], "failed_seeds": first["failed"], "missing": first["missing"],
+                     "unfinished": first["unfinished"], "other_arm_seeds": accounts[1] if len(accounts) > 1 else None,
+                     "interval": res.interval, "censored": res.censored,
+                     "difference": None if diff is None else {"value": _num(diff[0]), "ci95": [_num(diff[1]), _num(diff[2])]},
+                     "p_value": res.p_value},
+        "judged": res.judged, "verdict": res.verdict, "required": check.required, "reason": res.reason,
+        "more_seeds_needed": res.more_seeds_needed,
+    }
 
 
 # ------------------------------------------------------------------------- the report
@@ -212,53 +322,50 @@ def build(tier_dir: Path) -> dict:
         raise FileNotFoundError(f"no runs under {tier_dir}")
     paper, tier = runs[0].manifest["paper"], runs[0].manifest["tier"]
     proto = protocols.load_paper(paper)
-    present = {(r.arm, r.task) for r in runs}
-    sweep_budget = max(r.budget for r in runs)
+    asked = asked_seeds(tier_dir, proto, tier, runs)
+    pairs = set(asked)
+    sweep_budget = max([r.budget for r in runs] + [int(q.get("budget", 0)) for q in read_requests(tier_dir)])
     rows, skipped = [], 0
     for check in proto.checks:
-        if tier not in check.tiers or (check.arm, check.task) not in present:
+        if tier not in check.tiers or (check.arm, check.task) not in pairs:
             continue
-        if check.other_arm and (check.other_arm, check.task) not in present:
+        if check.other_arm and (check.other_arm, check.task) not in pairs:
             continue
         if check.budget > sweep_budget:
             skipped += 1
             continue
-        res, extra = evaluate_check(check, runs)
-        rows.append({
-            "id": check.id, "kind": check.kind, "arm": check.arm, "task": check.task, "metric": check.metric,
-            "expected": {"value": check.expected.value, "spread": check.expected.spread,
-                         "seeds": check.expected.seeds, "source": check.expected.source,
-                         "derivation": check.expected.derivation},
-            "band": list(check.band) if check.band else None,
-            "threshold": check.threshold, "threshold_column": check.threshold_column,
-            "other_arm": check.other_arm, "statistic": check.statistic,
-            "observed": {"value": _num(res.value), "ci95": [_num(res.ci95[0]), _num(res.ci95[1])],
-                         "seeds": res.seeds, "failed": res.n_failed, **extra},
-            "verdict": res.verdict, "required": check.required, "reason": res.reason,
-            "more_seeds_needed": res.more_seeds_needed,
-        })
+        rows.append(_row(check, evaluate_check(check, runs, asked)))
     statuses = defaultdict(int)
     for r in runs:
         statuses[r.status] += 1
+    present = {(r.arm, r.task, r.seed) for r in runs}
+    missing = [{"arm": arm, "task": task, "seed": s} for (arm, task), seeds in sorted(asked.items())
+               for s in seeds if (arm, task, s) not in present]
     manifest0 = runs[0].manifest
     return {
         "paper": paper, "tier": tier, "title": proto.title, "citation": proto.citation,
         "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": provenance.git_commit(),
         "run_commits": sorted({r.manifest.get("git_commit", "unknown") for r in runs}),
-        "protocol_sha256": proto.sha256, "band_rule": proto.band_rule,
+        "protocol_sha256": proto.sha256, "band_rule": proto.band_rule, "verdict_rule": VERDICT_RULE,
         "substitutions": list(proto.substitutions), "budget": sweep_budget,
         "action_repeat": sorted({int(r.manifest.get("action_repeat", 1)) for r in runs}),
         "device": manifest0.get("device_name", manifest0.get("device")), "machine": manifest0.get("machine"),
-        "runs": {"total": len(runs), **statuses},
+        "runs": {"total": len(runs), **statuses, "missing": len(missing)},
         "run_list": [{"arm": r.arm, "task": r.task, "seed": r.seed, "status": r.status,
                       "env_steps": r.reached, "wall_s": (r.done or {}).get("wall_s"),
                       "reason": (r.done or {}).get("reason", "")} for r in runs],
+        "missing_runs": missing,
         "checks_skipped_budget": skipped,
         "q_bias": _q_bias(runs),
         "costs": _costs(runs),
         "summary": _summary(rows),
         "checks": rows,
     }
+
+
+VERDICT_RULE = ("equivalence: replicated only when the whole 95% interval lies inside the band (at or above an "
+                "at-least threshold), not replicated only when it lies wholly outside, inconclusive otherwise; "
+                "against the paper's seeds the interval is for ours minus theirs (docs/DESIGN.md, Verdicts)")
 
 
 def _q_bias(runs: list[Run]) -> list[dict]:
@@ -382,6 +489,16 @@ def _fmt(x, digits=4) -> str:
     return f"{x:.{digits}g}"
 
 
+def _seed_cell(o: dict) -> str:
+    """'3 of 10 seeds; missing 3-9; diverged 1'."""
+    parts = [f"{o['seeds']} of {o.get('asked', o['seeds'])}"]
+    for key, word in (("diverged", "diverged"), ("failed_seeds", "failed"), ("missing", "missing"),
+                      ("unfinished", "unfinished")):
+        if o.get(key):
+            parts.append(f"{word} {', '.join(map(str, o[key]))}")
+    return "; ".join(parts)
+
+
 def render_md(report: dict, curves: dict) -> str:
     s = report["summary"]
     lines = [
@@ -407,11 +524,14 @@ def render_md(report: dict, curves: dict) -> str:
         lines += ["", "## Substitutions and deviations", ""] + [f"- {x}" for x in report["substitutions"]]
     if report["band_rule"]:
         lines += ["", f"Tolerance bands: {report['band_rule']}."]
-    bad = [r for r in report["run_list"] if r["status"] in ("failed", "diverged")]
+    bad = [r for r in report["run_list"] if r["status"] in ("failed", "diverged", "running")]
     if bad:
-        lines += ["", "## Failed or diverged runs (counted in every check, never dropped)", ""]
+        lines += ["", "## Failed, diverged or unfinished runs (counted in every check, never dropped)", ""]
         lines += [f"- {r['arm']}/{r['task']}/seed_{r['seed']}: {r['status']} at {r['env_steps']} env steps: {r['reason']}"
                   for r in bad]
+    if report.get("missing_runs"):
+        lines += ["", "## Missing runs (asked for, never written: every check that needs them is inconclusive)", ""]
+        lines += [f"- {m['arm']}/{m['task']}/seed_{m['seed']}" for m in report["missing_runs"]]
     by_task = defaultdict(list)
     for row in report["checks"]:
         by_task[row["task"]].append(row)
@@ -420,16 +540,14 @@ def render_md(report: dict, curves: dict) -> str:
         lines += [f"### {task}", ""]
         for arm in sorted(curves.get(task, {})):
             lines.append(f"![{task} {arm}](report_svg/{task}__{arm}.svg)")
-        lines += ["", "| check | expected (source) | observed [95% CI] (seeds) | verdict | reason |",
-                  "|---|---|---|---|---|"]
+        lines += ["", "| check | expected (source) | judged against | observed (seeds) | interval | verdict | reason |",
+                  "|---|---|---|---|---|---|---|"]
         for row in by_task.get(task, []):
             e, o = row["expected"], row["observed"]
-            band = f" band [{_fmt(row['band'][0])}, {_fmt(row['band'][1])}]" if row["band"] else ""
-            exp = f"{_fmt(e['value'])}{' ± ' + _fmt(e['spread']) if e.get('spread') else ''}{band} ({e['source']})"
-            obs = f"{_fmt(o['value'])} [{_fmt(o['ci95'][0])}, {_fmt(o['ci95'][1])}] ({o['seeds']}"
-            obs += f", {o['failed']} failed)" if o.get("failed") else ")"
+            exp = f"{_fmt(e['value'])}{' ± ' + _fmt(e['spread']) if e.get('spread') else ''} ({e['source']})"
             verdict = f"**{row['verdict']}**" + ("" if row["required"] else " (informational)")
-            lines.append(f"| {row['id']} | {exp} | {obs} | {verdict} | {row['reason']} |")
+            lines.append(f"| {row['id']} | {exp} | {row.get('judged', '')} | {o.get('display', '')} ({_seed_cell(o)}) | "
+                         f"{o.get('interval', '')} | {verdict} | {row['reason']} |")
         lines.append("")
     if report.get("q_bias"):
         lines += ["## Normalized Q bias at the last evaluation", "",
@@ -451,11 +569,17 @@ def render_md(report: dict, curves: dict) -> str:
                          f"{_fmt(c['update_s'])} | {_fmt(c['updates_per_s'])} | {_fmt(c['parameters'], 6)} | {_fmt(rss)} |")
         lines.append("")
     lines += ["## How to read this report", "",
-              "- *replicated*: our 95% bootstrap interval over seeds lies inside the tolerance band, or contains the "
-              "paper's value and is no wider than the band.",
-              "- *not replicated*: our whole interval lies outside the band (far above it usually means a counting bug).",
-              "- *inconclusive*: too few seeds, a budget short of the check's, or an interval straddling the band; the "
-              "reason says roughly how many more seeds would decide it.",
+              "- *replicated*: the whole 95% interval lies inside the tolerance band (at or above an at-least "
+              "threshold). Where the paper's seeds are published, the interval is for ours minus the paper's and the "
+              "band becomes a margin around 0, so the paper's own uncertainty counts.",
+              "- *not replicated*: the whole interval lies outside the band (far above it usually means a counting bug).",
+              "- *inconclusive*: anything else: an interval straddling the band, too few seeds for any interval, or a "
+              "seed asked for that is missing, failed or unfinished. The reason says how many more seeds would decide "
+              "it if our mean and spread held.",
+              "- Orderings (A beats B) are decided by an exact one-sided rank test at 5% each way; with 2 against 2 "
+              "seeds no ordering can be shown.",
+              "- Diverged seeds count at their last finite evaluation (steps: as never crossing), a best case for them, "
+              "so no check is called replicated in their arm's favour while they are there.",
               "- report.json has the same content for machines; report.rrd opens in the rerun viewer "
               "(`rerun report.rrd`)."]
     return "\n".join(lines) + "\n"

@@ -140,32 +140,6 @@ def normalized_iqm(
     return bootstrap_ci(normalize(scores, ranges), "iqm", n_resamples, confidence, seed)
 
 
-def ratio_of_means_ci(
-    a: ArrayLike,
-    b: ArrayLike,
-    n_resamples: int = 10_000,
-    confidence: float = 0.95,
-    seed: SeedLike = 0,
-) -> tuple[float, float, float]:
-    """(point, lo, hi) of mean(a) / mean(b), the two arms resampled independently.
-
-    NaN when either arm is empty or the interval reaches a zero denominator, since a ratio
-    interval through zero means nothing.
-    """
-    a = np.asarray(a, dtype=float).ravel()
-    b = np.asarray(b, dtype=float).ravel()
-    if a.size == 0 or b.size == 0 or np.mean(b) == 0:
-        return (math.nan, math.nan, math.nan)
-    rng = _rng(seed)
-    num = a[rng.integers(0, a.size, size=(n_resamples, a.size))].mean(axis=1)
-    den = b[rng.integers(0, b.size, size=(n_resamples, b.size))].mean(axis=1)
-    point = float(np.mean(a) / np.mean(b))
-    if np.any(den == 0) or np.any(np.sign(den) != np.sign(np.mean(b))):
-        return (point, math.nan, math.nan)
-    lo, hi = _percentiles(num / den, confidence)
-    return point, lo, hi
-
-
 # ----------------------------------------------------------------------------- improvement
 
 
@@ -233,72 +207,6 @@ def steps_to_threshold(
     if not hit.any():
         return float(budget), True
     return float(steps[np.argmax(hit)]), False
-
-
-@dataclass(frozen=True)
-class CensoredSummary:
-    """Median steps-to-threshold over seeds, honest about runs that never got there."""
-
-    median: float
-    """Kaplan-Meier median; equals the budget when `median_censored`."""
-    median_censored: bool
-    """True when too many runs were censored for a median to exist: report it as '>budget'."""
-    n: int
-    """Runs summarised."""
-    n_censored: int
-    """Runs that never reached the threshold within the budget."""
-    ci95: tuple[float, float]
-    """Bootstrap interval of the median with censored runs counted at the budget."""
-    note: str
-    """One line on how censoring was treated, for the report."""
-
-
-def kaplan_meier_median(values: ArrayLike, censored: ArrayLike) -> tuple[float, bool]:
-    """(median, censored): the first event time where the survival estimate drops to <= 0.5.
-
-    Censored runs stay at risk up to their censoring time (events first at ties). When the
-    survival never falls to one half, there is no median: (largest time, True).
-    """
-    t = np.asarray(values, dtype=float).ravel()
-    c = np.asarray(censored, dtype=bool).ravel()
-    if t.size == 0:
-        return math.nan, False
-    survival = 1.0
-    for time in np.unique(t[~c]):
-        at_risk = np.sum(t >= time)
-        events = np.sum((t == time) & ~c)
-        survival *= 1.0 - events / at_risk
-        if survival <= 0.5 + 1e-12:
-            return float(time), False
-    return float(t.max()), True
-
-
-def censored_summary(
-    values: ArrayLike,
-    censored: ArrayLike,
-    budget: float | None = None,
-    n_resamples: int = 10_000,
-    confidence: float = 0.95,
-    seed: SeedLike = 0,
-) -> CensoredSummary:
-    """Median steps-to-threshold over seeds, its interval, and how many runs were censored."""
-    t = np.asarray(values, dtype=float).ravel()
-    c = np.asarray(censored, dtype=bool).ravel()
-    if t.shape != c.shape:
-        raise ValueError(f"values and censored differ in length: {t.size} vs {c.size}")
-    cap = float(budget) if budget is not None else (float(t.max()) if t.size else math.nan)
-    at_budget = np.where(c, cap, t)
-    med, med_censored = kaplan_meier_median(at_budget, c)
-    _, lo, hi = bootstrap_ci(at_budget, "median", n_resamples, confidence, seed)
-    k = int(c.sum())
-    if k:
-        note = (
-            f"{k} of {t.size} runs censored at the budget ({cap:g}) and counted there: "
-            "their true values are larger, so the interval is biased low"
-        )
-    else:
-        note = "no run censored"
-    return CensoredSummary(med, med_censored, int(t.size), k, (lo, hi), note)
 
 
 # ----------------------------------------------------------------------------- profiles, curves

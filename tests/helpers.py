@@ -53,3 +53,35 @@ def interrupting(build, at_env_steps: int):
         return trainer
 
     return build_with_interrupt
+
+
+def write_run(root, paper: str, tier: str, arm: str, task: str, seed: int, curve, status: str = "ok",
+              budget: int | None = None, reached: int | None = None) -> Path:
+    """One run directory in the contract's format (manifest.json, eval.csv, done.json) for a
+    synthetic curve of (env_steps, return_mean) pairs, so a report can be tested on a sweep whose
+    right answer is known. ``status`` "running" writes no done.json; ``reached`` defaults to the
+    last evaluation (a diverged run stops there)."""
+    import json
+
+    proto = protocols.load_paper(paper)
+    settings = proto.resolve(tier, arm, task).as_dict()
+    budget = int(budget if budget is not None else curve[-1][0])
+    d = Path(root) / paper / tier / arm / task / f"seed_{seed}"
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "manifest.json").write_text(json.dumps({
+        "paper": paper, "tier": tier, "arm": arm, "task": task, "seed": seed, "budget": budget,
+        "action_repeat": int(settings["env"].get("action_repeat", 1)), "settings": settings,
+        "git_commit": "test", "versions": {"torch": "x"}, "device_name": "cpu"}))
+    rows = ["env_steps,agent_steps,updates,return_mean,return_std,episodes,wall_s"]
+    rows += [f"{int(f)},{int(f)},{int(f)},{v},1.0,5,{i}" for i, (f, v) in enumerate(curve)]
+    (d / "eval.csv").write_text("\n".join(rows) + "\n")
+    if status != "running":
+        (d / "done.json").write_text(json.dumps({
+            "status": status, "reason": "" if status == "ok" else f"{status} (test)", "wall_s": 100.0,
+            "env_steps": int(reached if reached is not None else curve[-1][0])}))
+    return Path(root) / paper / tier
+
+
+def flat_curve(final: float, budget: int, every: int) -> list[tuple[int, float]]:
+    """A curve that rises linearly to ``final`` at half the budget and stays there."""
+    return [(f, round(final * min(1.0, 2 * f / budget), 3)) for f in range(0, budget + 1, every)]

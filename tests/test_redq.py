@@ -138,15 +138,15 @@ def _fake_run(tier_dir: Path, arm: str, seed: int, budget: int, crossing: int | 
 
 
 @pytest.mark.parametrize("sac_budget, sac_crossings, verdict", [
-    (1_400_000, [900_000, 930_000, 960_000], "replicated"),
-    (125_000, [None, None, None], None),  # a paper-budget sweep: the ratio check needs 1.4M
-    (1_400_000, [900_000, None, 960_000], "inconclusive"),
+    (1_400_000, [900_000, 930_000, 960_000, 915_000, 945_000], "replicated"),
+    (125_000, [None] * 5, None),  # a paper-budget sweep: the ratio check needs 1.4M
+    (1_400_000, [900_000, None, 960_000, 915_000, 945_000], "inconclusive"),
 ])
 def test_sac_over_redq_steps_ratio(tmp_path, sac_budget, sac_crossings, verdict):
     tier_dir = tmp_path / "redq" / "paper"
     for seed, crossing in enumerate(sac_crossings):
         _fake_run(tier_dir, "sac", seed, sac_budget, crossing)
-    for seed, crossing in enumerate([113_000, 116_000, 119_000]):
+    for seed, crossing in enumerate([113_000, 116_000, 119_000, 114_500, 117_500]):  # the paper tier's 5 seeds
         _fake_run(tier_dir, "redq", seed, 125_000, crossing)
     report = rep.build(tier_dir)
     rows = {r["id"]: r for r in report["checks"]}
@@ -158,7 +158,7 @@ def test_sac_over_redq_steps_ratio(tmp_path, sac_budget, sac_crossings, verdict)
         return
     assert ratio["verdict"] == verdict, ratio["reason"]
     if verdict == "inconclusive":
-        assert "1 of 3 sac runs never reached 3500" in ratio["reason"] and "lower bound" in ratio["reason"]
+        assert "1 of 5 sac runs never reached 3500" in ratio["reason"] and "lower bound" in ratio["reason"]
 
 
 # ------------------------------------------------------------------------------ CLI smoke

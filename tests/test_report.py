@@ -56,24 +56,28 @@ def test_results_that_miss_the_paper_fail_the_report_with_exit_1(tmp_path, capsy
 
 
 def test_far_better_than_the_paper_is_not_replicated_too(tmp_path):
-    tier = make_sweep(tmp_path, [990.0, 991.0, 992.0], task="cartpole_swingup")  # paper: 626 at 100k
-    row = check_row(rep.build(tier), "drqv2/cartpole_swingup/return@100k")
+    tier = make_sweep(tmp_path, [990.0, 991.0, 992.0], task="quadruped_run")  # paper: 154.5 +- 50 at 100k
+    row = check_row(rep.build(tier), "drqv2/quadruped_run/return@100k")
     assert row["verdict"] == "not_replicated" and "counting bug" in row["reason"]
 
 
 def test_diverged_seeds_are_counted_not_dropped(tmp_path):
+    """Seed 0 diverged: it stays in the estimate at its last finite evaluation, and since that is a
+    best case for it, the interval inside the band does not make the check replicated."""
     tier = make_sweep(tmp_path, [988.0, 990.0, 986.0], status="diverged")
     report = rep.build(tier)
     row = check_row(report, "drqv2/cartpole_balance/return@100k")
-    assert row["observed"]["failed"] == 1 and row["observed"]["seeds"] == 2
-    assert "failed or diverged" in row["reason"]
+    assert row["observed"]["failed"] == 1 and row["observed"]["seeds"] == 3
+    assert row["observed"]["diverged"] == [0]
+    assert row["verdict"] == "inconclusive" and "diverged" in row["reason"], row["reason"]
     assert report["runs"]["diverged"] == 1
 
 
 def test_too_few_seeds_is_inconclusive_never_replicated(tmp_path):
-    tier = make_sweep(tmp_path, [988.0])
+    tier = make_sweep(tmp_path, [988.0])  # the nightly tier asks for 2 seeds
     row = check_row(rep.build(tier), "drqv2/cartpole_balance/return@100k")
-    assert row["verdict"] == "inconclusive" and "usable seed" in row["reason"]
+    assert row["verdict"] == "inconclusive" and "seed 1 missing" in row["reason"], row["reason"]
+    assert row["observed"]["missing"] == [1] and row["observed"]["asked"] == 2
 
 
 def test_report_files_svg_is_xml_and_rrd_written(tmp_path):
@@ -144,14 +148,20 @@ def test_lidar_steps_to_random_reads_each_evaluations_random_return(tmp_path):
     beats = [c + [(-0.55, -0.56)] * 2 for c in beats]
     row = check_row(rep.build(make_lidar_sweep(tmp_path / "a", "beta", beats)), "beta_steps_to_random@20k")
     assert row["threshold_column"] == "random_return_mean"
-    assert row["observed"]["value"] == 5_000 and row["observed"]["censored"] == 0
+    # the check's statistic is the mean: (5k + 10k + 5k) / 3, its t-interval clipped at 0 steps
+    assert row["observed"]["value"] == pytest.approx(20_000 / 3) and row["observed"]["censored"] == 0
     assert row["verdict"] == "replicated", row["reason"]  # within the thesis' ~230k steps
 
     never = [[(-0.70, -0.60)] + [(-0.58, -0.57)] * 4 for _ in range(3)]
     row = check_row(rep.build(make_lidar_sweep(tmp_path / "b", "beta", never)), "beta_steps_to_random@20k")
     assert row["observed"]["censored"] == 3 and row["verdict"] == "inconclusive"  # not yet, at 20k of 230k
-    # ... but never within the thesis' whole training is a miss
-    tier = make_lidar_sweep(tmp_path / "c", "beta", never, budget=230_000, tier="paper")
+    # never within the thesis' whole training: censored steps have no mean, so the median decides,
+    # and the paper tier's 5 seeds are one short of any distribution-free interval for it...
+    tier = make_lidar_sweep(tmp_path / "c", "beta", never + never[:2], budget=230_000, tier="paper")
+    row = check_row(rep.build(tier), "beta_steps_to_random@230k")
+    assert row["verdict"] == "inconclusive" and "needs 6 seeds" in row["reason"], row["reason"]
+    # ... while 6 seeds that all never crossed put the median beyond the band: a miss
+    tier = make_lidar_sweep(tmp_path / "d", "beta", never * 2, budget=230_000, tier="paper")
     row = check_row(rep.build(tier), "beta_steps_to_random@230k")
     assert row["verdict"] == "not_replicated", row["reason"]
 
@@ -159,11 +169,11 @@ def test_lidar_steps_to_random_reads_each_evaluations_random_return(tmp_path):
 def test_lidar_deterministic_planners_are_expected_never_to_reach_random(tmp_path):
     """DDPG's band [230k, 230k] says "not within the thesis' training": never crossing cannot
     contradict it (inconclusive), crossing early does (not replicated)."""
-    never = [[(-0.70, -0.60)] + [(-0.58, -0.57)] * 4 for _ in range(3)]
+    never = [[(-0.70, -0.60)] + [(-0.58, -0.57)] * 4 for _ in range(5)]  # the paper tier's 5 seeds
     tier = make_lidar_sweep(tmp_path / "a", "ddpg", never, budget=230_000, tier="paper")
     row = check_row(rep.build(tier), "ddpg_steps_to_random@230k")
-    assert row["observed"]["censored"] == 3 and row["verdict"] == "inconclusive", row["reason"]
-    early = [[(-0.70, -0.60), (-0.50, -0.57)] + [(-0.50, -0.57)] * 3 for _ in range(3)]
+    assert row["observed"]["censored"] == 5 and row["verdict"] == "inconclusive", row["reason"]
+    early = [[(-0.70, -0.60), (-0.50, -0.57)] + [(-0.50, -0.57)] * 3 for _ in range(5)]
     tier = make_lidar_sweep(tmp_path / "b", "ddpg", early, budget=230_000, tier="paper")
     row = check_row(rep.build(tier), "ddpg_steps_to_random@230k")
     assert row["observed"]["value"] == 57_500 and row["verdict"] == "not_replicated", row["reason"]
@@ -181,8 +191,8 @@ def test_lidar_steps_to_random_without_the_column_is_inconclusive(tmp_path):
 def test_a_check_on_another_eval_column_reads_that_column(tmp_path):
     """corner_fraction@20000 reads eval.csv's corner_fraction, not the return: DDPG with Gaussian
     noise that collapsed into the corners passes the collapse check, one that did not fails it."""
-    collapsed = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.9)]] * 2
-    spread = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.05)]] * 2
+    collapsed = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.9)]] * 3  # the nightly tier's 3 seeds
+    spread = [[(-0.6, -0.6, 0.1)] * 4 + [(-0.6, -0.6, 0.05)]] * 3
     for curves, verdict in ((collapsed, "replicated"), (spread, "not_replicated")):
         tier = make_lidar_sweep(tmp_path / verdict, "ddpg_gaussian", curves)
         row = check_row(rep.build(tier), "ddpg_gaussian_corner_collapse@20k")

@@ -107,14 +107,6 @@ def test_probability_of_improvement_ci() -> None:
     assert lo < 0.5 < hi
 
 
-def test_ratio_of_means_ci() -> None:
-    assert stats.ratio_of_means_ci([2, 2, 2], [1, 1, 1], n_resamples=200) == (2.0, 2.0, 2.0)
-    point, lo, hi = stats.ratio_of_means_ci([1, 3], [1, 1], n_resamples=4000, seed=0)
-    assert (point, lo, hi) == (2.0, 1.0, 3.0)
-    p, lo, hi = stats.ratio_of_means_ci([1, 1], [-1, 1], n_resamples=200)
-    assert all(math.isnan(v) for v in (p, lo, hi))
-
-
 def test_steps_to_threshold() -> None:
     steps, rets = [0, 10_000, 20_000, 30_000], [0, 400, 800, 900]
     assert stats.steps_to_threshold(steps, rets, 800, 30_000) == (20_000.0, False)
@@ -133,28 +125,6 @@ def test_steps_to_threshold_against_a_threshold_per_evaluation() -> None:
     assert stats.steps_to_threshold(steps, rets, [r + 1 for r in rand], 300) == (300.0, True)
     with pytest.raises(ValueError):
         stats.steps_to_threshold(steps, rets, rand[:2], 300)
-
-
-def test_kaplan_meier_median() -> None:
-    assert stats.kaplan_meier_median([10, 20, 30, 40, 50], [False] * 5) == (30.0, False)
-    # survival first reaches 0.5 at 20: the KM median is the lower middle value
-    assert stats.kaplan_meier_median([10, 20, 30, 40], [False] * 4) == (20.0, False)
-    assert stats.kaplan_meier_median([10, 20, 30, 100, 100], [0, 0, 0, 1, 1]) == (30.0, False)
-    assert stats.kaplan_meier_median([10, 20, 100, 100], [0, 0, 1, 1]) == (20.0, False)
-    assert stats.kaplan_meier_median([10, 20, 100, 100, 100], [0, 0, 1, 1, 1]) == (100.0, True)
-
-
-def test_censored_summary() -> None:
-    s = stats.censored_summary([10, 20, 100, 100, 100], [0, 0, 1, 1, 1], budget=100, n_resamples=1000)
-    assert (s.median, s.median_censored, s.n, s.n_censored) == (100.0, True, 5, 3)
-    assert s.ci95[1] == 100.0
-    assert "3 of 5" in s.note and "biased low" in s.note
-    s = stats.censored_summary([40, 40, 40], [0, 0, 0], budget=100, n_resamples=200)
-    assert (s.median, s.median_censored, s.n_censored, s.ci95) == (40.0, False, 0, (40.0, 40.0))
-    assert s.note == "no run censored"
-    # a censored value below the budget is moved to the budget for the interval
-    s = stats.censored_summary([10, 10, 50], [0, 0, 1], budget=100, n_resamples=2000, seed=0)
-    assert s.median == 10.0 and s.ci95 == (10.0, 100.0)
 
 
 def test_performance_profile() -> None:
