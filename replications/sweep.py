@@ -135,8 +135,9 @@ def resources(r: PlannedRun):
 
 
 def run(runs: list[PlannedRun], backend: str = "local", workers: int = 1, quiet: bool = False,
-        options=None) -> dict[str, str]:
-    """Execute the planned runs on a backend; returns key -> status (ok, diverged, failed)."""
+        options=None, fn=None) -> dict[str, str]:
+    """Execute the planned runs on a backend; returns key -> status (ok, diverged, failed).
+    ``fn``: a module-level function of one Job in place of ``execute_one`` (the lr=0 control's)."""
     from dataclasses import asdict
 
     from replications.backends import Job, run_jobs
@@ -151,4 +152,4 @@ def run(runs: list[PlannedRun], backend: str = "local", workers: int = 1, quiet:
         if not quiet:
             print(f"[{done[0]}/{len(jobs)}] {job.key}: {status}", file=sys.stderr, flush=True)
 
-    return run_jobs(jobs, execute_one, backend=backend, workers=workers, options=options, on_done=on_done)
+    return run_jobs(jobs, fn or execute_one, backend=backend, workers=workers, options=options, on_done=on_done)

@@ -171,8 +171,8 @@ def test_carla_task_without_a_server_is_exit_2_in_one_line(package, tmp_path, mo
 
 # --------------------------------------------------------------------------------- ci gate
 def test_ci_check_fails_at_learning_rate_zero(tmp_path, capsys):
-    """The real control (python -m replications.control droq): the ci tier with lr 0 and no
-    gradient steps; every required ci check must come out not replicated."""
+    """The real control (python -m replications.control droq): the ci tier's gated arm with lr 0
+    and no gradient steps, evaluations only; every required ci check must come out not replicated."""
     from replications import control
 
     assert any(c.required and "ci" in c.tiers for c in protocols.load_paper("droq").checks)
@@ -181,4 +181,6 @@ def test_ci_check_fails_at_learning_rate_zero(tmp_path, capsys):
     required = [c for c in report["checks"] if c["required"]]
     assert required and all(c["verdict"] == "not_replicated" for c in required)
     dones = [json.loads(p.read_text()) for p in tmp_path.glob("droq/ci/*/pendulum/seed_*/done.json")]
-    assert len(dones) == 4 and all(d["updates"] == 0 for d in dones)
+    gated = {c.arm for c in protocols.load_paper("droq").checks if c.required and "ci" in c.tiers}
+    n = len(protocols.load_paper("droq").tiers["ci"].seeds)
+    assert len(dones) == n * len(gated) and all(d["updates"] == 0 for d in dones)

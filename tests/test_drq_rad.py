@@ -132,11 +132,14 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
 
 @pytest.mark.parametrize("paper,arm", [("drq", "drq"), ("rad", "rad-crop")])
 def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
-    """The lr = 0 control on seeds 0-1 at the ci check's last evaluation (by the equivalence above:
-    the initial agent at that evaluation index) does not pass the ci check. The check averages
-    80k-100k; at lr 0 each of those evaluations is the same network on other episodes (47-49 and
-    0.2-0.3 for DrQ's seeds), so the last one stands for the window here, and `.ci/tiers` runs
-    the whole control (python -m replications.control) on every commit."""
+    """The lr = 0 control on the ci tier's seeds at the ci check's last evaluation (by the
+    equivalence above: the initial agent at that evaluation index) does not pass the ci check
+    (a gate passes only when replicated). The check averages 80k-100k; at lr 0 each of those
+    evaluations is the same network on other episodes (47-49 and 0.2-0.3 for DrQ's seeds 0 and
+    1), so the last one stands for the window here, and `.ci/tiers` runs the whole control
+    (python -m replications.control) on every commit. DrQ's control is decisively not
+    replicated; RAD's untrained seeds reach 81, so at 6 seeds its interval can touch 120 and read
+    inconclusive: not passed, but not shown false either."""
     proto = protocols.load_paper(paper)
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     task = proto.tiers["ci"].tasks[0]
@@ -144,12 +147,14 @@ def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     _, frames = protocols.metric_span(check.metric)
     every = s["run"]["eval_every_frames"]
     finals = []
-    for seed in (0, 1):
+    for seed in proto.tiers["ci"].seeds:
         spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=seed, budget=check.budget, settings=s,
                        settings_hash="", protocol_sha=proto.sha256, run_dir=str(tmp_path))
         trainer = registry.build_trainer(spec)
         trainer.evaluations = frames // every
         finals.append(trainer.evaluate()["return_mean"])
         trainer.close()
-    res = C.at_least_check(finals, check.threshold, check.statistic, min_seeds=2)
-    assert res.verdict == C.NOT_REPLICATED, res.reason
+    res = C.at_least_check(finals, check.threshold, check.statistic, check.min_seeds)
+    assert res.verdict != C.REPLICATED, res.reason
+    if paper == "drq":
+        assert res.verdict == C.NOT_REPLICATED, res.reason
