@@ -26,6 +26,19 @@ _ALIASES = {"cup_catch": ("ball_in_cup", "catch"), "ball_in_cup_catch": ("ball_i
 # variant, whose `front_close` camera observation is the frame (84x84, rendered by the env).
 MANIPULATION = {"reach_duplo": "reach_duplo_vision"}
 
+SUITE_EPISODE_STEPS = 1000
+"""Control steps per episode of every control-suite task in DrQ-v2's list (time limit over the
+control timestep, ``Environment._step_limit``)."""
+EPISODE_STEPS = {"reach_duplo": 250}
+"""Where an episode is not :data:`SUITE_EPISODE_STEPS` control steps: the manipulation tasks'
+10 s time limit at a 0.04 s control timestep (``tests/test_dmc_env.py`` reads both off the
+loaded envs)."""
+
+
+def episode_agent_steps(task: str, action_repeat: int) -> int:
+    """Agent steps per episode of ``task`` at ``action_repeat`` (reach_duplo at 2: 125)."""
+    return -(-EPISODE_STEPS.get(task, SUITE_EPISODE_STEPS) // action_repeat)
+
 
 @dataclass(frozen=True)
 class DMCConfig:
@@ -126,6 +139,7 @@ class DMCEnv(gym.Env):
         return np.concatenate(self._frames, axis=0)
 
     def reset(self, *, seed: int | None = None, options=None):
+        super().reset(seed=seed)  # seeds gymnasium's np_random (unused here), as the API requires
         if seed is not None:
             if self._manip:
                 self._env._random_state = np.random.RandomState(int(seed))

@@ -1,15 +1,20 @@
 """Gymnasium MuJoCo tasks for REDQ, DroQ and the regularization study, plus two cheap CI tasks.
 
 Every env returned by :func:`make_mujoco` takes actions in [-1, 1]^A (rescaled linearly to the
-task's bounds), returns float32 observations, keeps ``terminated`` (a failure state: no
-bootstrap) apart from ``truncated`` (the 1000-step time limit: bootstrap), has
-``action_repeat = 1`` and seeds itself on its first reset.
+task's bounds, which it exposes as ``action_bounds`` for critics that see actions in the task's
+units), returns float32 observations, keeps ``terminated`` (a failure state: no bootstrap) apart
+from ``truncated`` (the 1000-step time limit: bootstrap), has ``action_repeat = 1`` and seeds
+itself on its first reset. ``gymnasium.utils.env_checker.check_env`` passes on each
+(``tests/test_mujoco_env.py``).
 
-MBPO's truncated observations (``AntTruncatedObs-v2``, ``HumanoidTruncatedObs-v2``, registered by
-the REDQ and DroQ codebases) keep ``qpos[2:]`` and ``qvel`` only: Ant 13 + 14 = 27 dims (contact
-forces ``cfrc_ext`` dropped), Humanoid 22 + 23 = 45 dims (``cinert``, ``cvel``, ``qfrc_actuator``
-and ``cfrc_ext`` dropped). Gymnasium v5 builds the same vector from the same MuJoCo fields, in the
-same order, with its observation switches ``include_cfrc_ext_in_observation=False`` (Ant) and
+MBPO's truncated observations (``AntTruncatedObs-v2``, ``HumanoidTruncatedObs-v2``) are registered
+by DroQ's fork of the REDQ code (TakuyaHiraoka/Dropout-Q-Functions-for-Doubly-Efficient-
+Reinforcement-Learning ``customenvs/``, imported by ``OriginalREDQCodebase/main.py``), not by the
+REDQ repository, whose ``train_redq_sac.py`` runs plain ``gym.make(env)``. They keep ``qpos[2:]``
+and ``qvel`` only: Ant 13 + 14 = 27 dims (contact forces ``cfrc_ext`` dropped), Humanoid 22 + 23
+= 45 dims (``cinert``, ``cvel``, ``qfrc_actuator`` and ``cfrc_ext`` dropped). Gymnasium v5 builds
+the same vector from the same MuJoCo fields, in the same order, with its observation switches
+``include_cfrc_ext_in_observation=False`` (Ant) and
 ``include_{cinert,cvel,qfrc_actuator,cfrc_ext}_in_observation=False`` (Humanoid); no wrapper is
 needed. ``tests/test_mujoco_env.py`` checks the content against ``data.qpos[2:]``, ``data.qvel``.
 """
@@ -57,17 +62,20 @@ TASKS: dict[str, Task] = {
 }
 """Task name -> recipe. Ant and Humanoid carry MBPO's truncated observations (27 and 45 dims)."""
 
-class MujocoAdapter(gym.Wrapper):
-    """[-1, 1] actions, float32 observations, seeding on the first reset, ``action_repeat``."""
+class MujocoAdapter(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """[-1, 1] actions, float32 observations, seeding on the first reset, ``action_repeat``.
+    ``action_bounds`` is the wrapped task's (low, high), float64."""
 
     action_repeat = 1
 
     def __init__(self, env: gym.Env, seed: int) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, seed=seed)
+        gym.Wrapper.__init__(self, env)
         self._seed: int | None = seed
         inner = env.action_space
         self._low = inner.low.astype(np.float64)
         self._high = inner.high.astype(np.float64)
+        self.action_bounds = (self._low.copy(), self._high.copy())
         self.action_space = gym.spaces.Box(-1.0, 1.0, inner.shape, np.float32)
         obs = env.observation_space
         self.observation_space = gym.spaces.Box(
