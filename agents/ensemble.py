@@ -20,8 +20,10 @@ from torch import nn
 class EnsembleLinear(nn.Module):
     """E independent affine maps ``x @ W_e + b_e``, weight ``[E, in, out]``, bias ``[E, 1, out]``.
 
-    Member ``e`` is initialized exactly as ``nn.Linear(in, out).reset_parameters()`` would be
-    (U(-1/sqrt(in), 1/sqrt(in)) for weight then bias), members drawn in order from ``generator``
+    With ``init="torch"`` member ``e`` is initialized exactly as ``nn.Linear(in, out)
+    .reset_parameters()`` would be (U(-1/sqrt(in), 1/sqrt(in)) for weight then bias); with
+    ``init="xavier"`` as the REDQ/DroQ codes' ``weights_init_`` does an ``nn.Linear``:
+    ``xavier_uniform_`` weight (gain 1), zero bias. Members are drawn in order from ``generator``
     (the global RNG when None), so seeding once and building E ``nn.Linear`` s gives the same
     numbers. The weight is stored transposed relative to ``nn.Linear`` so that ``bmm`` needs no
     transpose in the forward pass.
@@ -33,21 +35,27 @@ class EnsembleLinear(nn.Module):
         in_features: int,
         out_features: int,
         generator: torch.Generator | None = None,
+        init: Literal["torch", "xavier"] = "torch",
     ) -> None:
         super().__init__()
+        if init not in ("torch", "xavier"):
+            raise ValueError(f"init must be 'torch' or 'xavier', got {init!r}")
         self.members, self.in_features, self.out_features = members, in_features, out_features
         self.weight = nn.Parameter(torch.empty(members, in_features, out_features))
         self.bias = nn.Parameter(torch.empty(members, 1, out_features))
-        self.reset_parameters(generator)
+        self.reset_parameters(generator, init)
 
     @torch.no_grad()
-    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+    def reset_parameters(self, generator: torch.Generator | None = None, init: str = "torch") -> None:
         bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
         for e in range(self.members):
             w = torch.empty(self.out_features, self.in_features)
-            nn.init.kaiming_uniform_(w, a=math.sqrt(5), generator=generator)
-            b = torch.empty(self.out_features)
-            nn.init.uniform_(b, -bound, bound, generator=generator)
+            b = torch.zeros(self.out_features)
+            if init == "xavier":
+                nn.init.xavier_uniform_(w, gain=1.0, generator=generator)
+            else:
+                nn.init.kaiming_uniform_(w, a=math.sqrt(5), generator=generator)
+                nn.init.uniform_(b, -bound, bound, generator=generator)
             self.weight[e].copy_(w.T)
             self.bias[e, 0].copy_(b)
 
@@ -135,7 +143,8 @@ class EnsembleMLP(nn.Module):
     ``OriginalREDQCodebase/redq/algos/core.py`` ``Mlp``), each stage only when enabled.
     ``spectral_norm_layer`` indexes the Linear layers Python-style (``-2`` is the second-to-last,
     the choice of the regularization study); None disables it. ``generator`` drives the
-    initialization and, when set as ``self.generator``, the dropout masks.
+    initialization and, when set as ``self.generator``, the dropout masks; ``init`` is
+    :class:`EnsembleLinear`'s ("torch" or "xavier").
     """
 
     def __init__(
@@ -149,6 +158,7 @@ class EnsembleMLP(nn.Module):
         layer_norm: bool = False,
         spectral_norm_layer: int | None = None,
         generator: torch.Generator | None = None,
+        init: Literal["torch", "xavier"] = "torch",
     ) -> None:
         super().__init__()
         if not 0.0 <= dropout < 1.0:
@@ -157,7 +167,7 @@ class EnsembleMLP(nn.Module):
         self.generator = generator
         dims = [in_dim] + [hidden] * depth + [out_dim]
         self.linears = nn.ModuleList(
-            EnsembleLinear(members, d_in, d_out, generator) for d_in, d_out in zip(dims[:-1], dims[1:])
+            EnsembleLinear(members, d_in, d_out, generator, init) for d_in, d_out in zip(dims[:-1], dims[1:])
         )
         self.norms = nn.ModuleList(EnsembleLayerNorm(members, hidden) for _ in range(depth)) if layer_norm else None
         self.spectral_index: int | None = None

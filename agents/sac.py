@@ -4,7 +4,7 @@ One learning rule, several papers as config deltas (Haarnoja et al. 2018; Chen e
 
 * SAC: ``num_critics=2, num_min=2, utd=1, policy_loss="min"``.
 * REDQ: ``num_critics=10, num_min=2, utd=20, policy_loss="mean"``; the policy is updated once
-  per agent step, after the last of the G critic updates (``policy_delay=None``).
+  per agent step, at the last of the G critic updates (``policy_delay=None``).
 * DroQ: SAC at ``utd=20`` with ``dropout=p, layer_norm=True``. The REDQ codebase (which DroQ
   and the regularization study fork) averages the critics in the actor loss for every variant,
   its N=2 "SAC" included, so replicating those runs means ``policy_loss="mean"``.
@@ -14,7 +14,19 @@ Every critic update draws a new random subset of M members for the target minimu
 ``y = r + discount * (min_{i in M} Q_targ_i(s', a') - alpha log pi(a'|s'))``, ``a' ~ pi(.|s')``.
 ``Batch.discount`` is the already-masked bootstrap factor ``gamma^n (1 - terminated)``.
 The target critics run in training mode, so DroQ's dropout also applies inside the target, as in
-Hiraoka et al.'s REDQ-codebase implementation; ``q_estimate`` turns dropout off.
+Hiraoka et al.'s REDQ-codebase implementation.
+
+The defaults are the official code's (watchernyu/REDQ ``redq/algos/{core,redq_sac}.py`` and DroQ's
+``OriginalREDQCodebase``, the same functions), each with the behaviour this module had before
+issue #14 kept as a named option:
+
+* the critics see actions in the task's units, ``act_limit * tanh(u)`` (``critic_actions``);
+* the actor and temperature losses of an agent step use the critics as they were before the
+  gradient step of the critic update they share a batch with (``actor_update_order``);
+* the tanh correction is ``log(1 - tanh(u)^2 + 1e-6)`` (``tanh_log_prob``);
+* Xavier-uniform weights and zero biases (``init``);
+* alpha is 0.2 until the temperature's first Adam step (``alpha_before_first_step``);
+* the Q-bias diagnostic evaluates the critics with dropout on (``q_bias_dropout``).
 """
 
 from __future__ import annotations
@@ -57,14 +69,47 @@ class SACConfig:
     polyak: float = 0.995
     """target <- polyak * target + (1 - polyak) * online after each critic update (tau = 0.005)."""
     init_temperature: float = 1.0
-    """Initial alpha (REDQ starts at log_alpha = 0, i.e. alpha = 1)."""
+    """exp of log_alpha's starting value (REDQ starts at log_alpha = 0, i.e. 1)."""
+    alpha_before_first_step: float | None = 0.2
+    """The alpha that critic targets and the actor loss use until the temperature's first Adam
+    step; after it, exp(log_alpha). The official REDQ constructor sets ``self.alpha`` from
+    log_alpha and then overwrites it with its ``alpha=0.2`` argument, so its first G critic updates
+    and first actor update run at 0.2 [0.2]. None: exp(log_alpha) from the start."""
     target_entropy: float | None = None
     """Temperature target; None means -action_dim. Protocols pass REDQ's per-task "mbpo" values."""
     policy_loss: str = "min"
     """How the critics enter the actor loss: "min" over all N (SAC) or "mean" over all N (REDQ)."""
     policy_delay: int | None = None
-    """Actor/temperature updated after every policy_delay-th critic update and after the last one
-    of each agent step; None means only after the last (REDQ's policy_update_delay = G)."""
+    """Actor/temperature updated at every policy_delay-th critic update and at the last one of
+    each agent step; None means only at the last (REDQ's policy_update_delay = G)."""
+    actor_update_order: str = "before_critic_step"
+    """"before_critic_step" [official]: the actor and temperature losses are computed, and the
+    actor's gradient taken, through the critics as they are *before* the gradient step of the
+    critic update they share a batch with (REDQ's ``train`` loop builds the policy loss before
+    ``q_optimizer.step()``; DroQ's fork also backpropagates it there). "after_critic_step": after
+    that step and its Polyak update (this module before issue #14)."""
+    critic_actions: str = "env"
+    """"env" [official]: the critics see actions in the task's units, low + (a + 1)(high - low)/2
+    for the policy's a in [-1, 1]^A, i.e. ``act_limit * tanh(u)`` on the symmetric MuJoCo tasks
+    (REDQ's ``TanhGaussianPolicy`` returns ``action * action_limit``, and that is what the buffer
+    stores and the critics eat). The bounds come from the env (``SACAgent(action_bounds=...)``);
+    without them this is "unit". "unit": the [-1, 1] action (before issue #14). The two differ
+    only off the +-1 tasks (InvertedPendulum +-3, Pendulum +-2, Humanoid +-0.4)."""
+    tanh_log_prob: str = "epsilon"
+    """The tanh change of variables in log pi: "epsilon" [official] subtracts
+    log(1 - tanh(u)^2 + 1e-6) (``ACTION_BOUND_EPSILON``); "exact" subtracts
+    2 (log 2 - u - softplus(-2u)), the exact log(1 - tanh(u)^2). They agree to 1e-6 relative for
+    small |u| and part by about 1.2 nats per dimension at |u| = 8 (epsilon's floor is log 1e-6)."""
+    init: str = "xavier"
+    """Weights of actor and critics: "xavier" [official ``weights_init_``]: Xavier-uniform (gain
+    1) weights and zero biases; the actor's one mean/log-std head is drawn as the official two
+    layers (fan_out = A each). "torch": ``nn.Linear``'s default (Kaiming-uniform, a = sqrt(5)),
+    before issue #14. LayerNorm gains start at 1 and biases at 0 either way."""
+    q_bias_dropout: bool = True
+    """Dropout on when ``q_estimate`` evaluates the critics for the normalized Q bias, as DroQ's
+    ``get_ave_q_prediction_for_bias_evaluation`` leaves its critics in training mode [official];
+    the masks come from a stream of their own, so the diagnostic never shifts training. False:
+    dropout off (before issue #14). No effect without dropout."""
     dropout: float = 0.0
     """Dropout rate in every critic hidden layer, independent masks per member (DroQ)."""
     layer_norm: bool = False
@@ -101,6 +146,14 @@ class SACConfig:
             raise ValueError(f"policy_delay must be >= 1 or None, got {self.policy_delay}")
         if self.lr < 0.0:
             raise ValueError(f"lr must be >= 0, got {self.lr}")
+        choices = {"actor_update_order": ("before_critic_step", "after_critic_step"),
+                   "critic_actions": ("env", "unit"), "tanh_log_prob": ("epsilon", "exact"),
+                   "init": ("xavier", "torch")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}")
+        if self.alpha_before_first_step is not None and not self.alpha_before_first_step > 0.0:
+            raise ValueError(f"alpha_before_first_step must be > 0 or None, got {self.alpha_before_first_step}")
         return self
 
 
@@ -150,10 +203,33 @@ def reset_linear(layer: nn.Linear, generator: torch.Generator) -> None:
     nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
 
 
+@torch.no_grad()
+def xavier_linear(layer: nn.Linear, generator: torch.Generator, chunks: int = 1) -> None:
+    """The official ``weights_init_``: ``xavier_uniform_`` weight (gain 1), zero bias. ``chunks``
+    > 1 draws the output rows as that many stacked layers, one after the other (our actor's one
+    mean/log-std head is the official separate mean and log-std layers, fan_out = A each)."""
+    for rows in layer.weight.chunk(chunks, dim=0):
+        nn.init.xavier_uniform_(rows, gain=1.0, generator=generator)
+    layer.bias.zero_()
+
+
+TANH_EPSILON = 1e-6
+"""REDQ's ``ACTION_BOUND_EPSILON`` (redq/algos/core.py)."""
+
+
+def tanh_log_det(u: torch.Tensor, tanh_u: torch.Tensor, exact: bool) -> torch.Tensor:
+    """log |d tanh(u) / du| = log(1 - tanh(u)^2), elementwise: exactly, as
+    2 (log 2 - u - softplus(-2u)), or as the official ``log(1 - tanh(u)^2 + 1e-6)``."""
+    if exact:
+        return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+    return torch.log(1 - tanh_u.pow(2) + TANH_EPSILON)
+
+
 class Actor(nn.Module):
     """Tanh-squashed Gaussian policy: an MLP giving the mean and the clamped log std."""
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: int, depth: int, log_std_bounds) -> None:
+    def __init__(self, obs_dim: int, action_dim: int, hidden: int, depth: int, log_std_bounds,
+                 exact_log_prob: bool = False) -> None:
         super().__init__()
         layers, d = [], obs_dim
         for _ in range(depth):
@@ -162,45 +238,56 @@ class Actor(nn.Module):
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(d, 2 * action_dim)
         self.log_std_min, self.log_std_max = log_std_bounds
+        self.exact_log_prob = exact_log_prob
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.head(self.trunk(obs)).float().chunk(2, dim=-1)  # fp32 under autocast too
         return mean, log_std.clamp(self.log_std_min, self.log_std_max)
 
     def sample(self, obs: torch.Tensor, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterized action tanh(mu + sigma eps) and its log-probability [B, 1]."""
+        """A reparameterized action tanh(mu + sigma eps) in [-1, 1] and its log-probability [B, 1]:
+        log N(u; mu, sigma) - log(1 - tanh(u)^2), summed over action dimensions."""
         mean, log_std = self(obs)
         eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         u = mean + log_std.exp() * eps
-        # log N(u; mu, sigma) - log(1 - tanh(u)^2), the latter as 2 (log 2 - u - softplus(-2u))
+        action = torch.tanh(u)
         log_normal = -0.5 * eps.square() - log_std - 0.5 * math.log(2 * math.pi)
-        log_jacobian = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
-        return torch.tanh(u), (log_normal - log_jacobian).sum(-1, keepdim=True)
+        return action, (log_normal - tanh_log_det(u, action, self.exact_log_prob)).sum(-1, keepdim=True)
 
 
 class SACAgent:
-    """SAC with an ensemble critic (``agents.types.Agent``). Actions live in [-1, 1]^A."""
+    """SAC with an ensemble critic (``agents.types.Agent``). The policy acts in [-1, 1]^A; the
+    env rescales. ``action_bounds`` = the env's (low, high), for critics that see actions in the
+    task's units (``SACConfig.critic_actions = "env"``); None means the task's bounds are +-1."""
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: SACConfig, seed: int) -> None:
+    def __init__(self, obs_dim: int, action_dim: int, cfg: SACConfig, seed: int,
+                 action_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.cfg = cfg.validate()
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.device = torch.device(cfg.device)
         self.target_entropy = float(-action_dim if cfg.target_entropy is None else cfg.target_entropy)
+        self._action_affine = self._critic_action_map(action_bounds)
         # Named random streams: "init" builds the networks, "update" drives subsets, policy noise
-        # and dropout masks in update(), "act" drives exploration in act().
+        # and dropout masks in update(), "act" drives exploration in act(), "diagnostic" the
+        # dropout masks of q_estimate.
         init_gen = torch.Generator().manual_seed(seed)
         self.update_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
         self.act_gen = torch.Generator(device=self.device).manual_seed(seed + 2)
+        self.diagnostic_gen = torch.Generator(device=self.device).manual_seed(seed + 3)
 
-        self.actor = Actor(obs_dim, action_dim, cfg.hidden, cfg.depth, cfg.log_std_bounds)
+        self.actor = Actor(obs_dim, action_dim, cfg.hidden, cfg.depth, cfg.log_std_bounds,
+                           exact_log_prob=cfg.tanh_log_prob == "exact")
         for layer in self.actor.modules():
             if isinstance(layer, nn.Linear):
-                reset_linear(layer, init_gen)
+                if cfg.init == "xavier":
+                    xavier_linear(layer, init_gen, chunks=2 if layer is self.actor.head else 1)
+                else:
+                    reset_linear(layer, init_gen)
         self.actor.to(self.device)
         critic_args = (cfg.num_critics, obs_dim + action_dim, cfg.hidden, cfg.depth, 1, cfg.dropout,
                        cfg.layer_norm, cfg.spectral_norm_layer)
-        self.critic = EnsembleMLP(*critic_args, generator=init_gen).to(self.device)
-        self.critic_target = EnsembleMLP(*critic_args, generator=init_gen).to(self.device)
+        self.critic = EnsembleMLP(*critic_args, generator=init_gen, init=cfg.init).to(self.device)
+        self.critic_target = EnsembleMLP(*critic_args, generator=init_gen, init=cfg.init).to(self.device)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.critic.generator = self.critic_target.generator = self.update_gen
@@ -217,8 +304,33 @@ class SACAgent:
         self.updates = 0
         self.actor_updates = 0
 
+    def _critic_action_map(self, bounds) -> tuple[torch.Tensor | None, torch.Tensor | None] | None:
+        """(offset, scale) with critic action = offset + scale * a, None for the identity. On a
+        symmetric task offset is None and the map is ``act_limit * a``, the official product."""
+        if self.cfg.critic_actions == "unit" or bounds is None:
+            return None
+        low, high = (np.asarray(b, dtype=np.float64).reshape(-1) for b in bounds)
+        if low.shape != (self.action_dim,) or high.shape != (self.action_dim,) or not np.all(high > low):
+            raise ValueError(f"action_bounds must be two arrays of {self.action_dim} values with high > low")
+        half, mid = (high - low) / 2.0, (high + low) / 2.0
+        if np.all(half == 1.0) and np.all(mid == 0.0):
+            return None
+        offset = None if np.all(mid == 0.0) else torch.as_tensor(mid, dtype=torch.float32, device=self.device)
+        return offset, torch.as_tensor(half, dtype=torch.float32, device=self.device)
+
+    def critic_action(self, action: torch.Tensor) -> torch.Tensor:
+        """The action as the critics see it (``cfg.critic_actions``), from the policy's [-1, 1]."""
+        if self._action_affine is None:
+            return action
+        offset, scale = self._action_affine
+        return action * scale if offset is None else offset + action * scale
+
     @property
     def alpha(self) -> torch.Tensor:
+        """The temperature the losses use now: ``alpha_before_first_step`` until the first
+        temperature step, exp(log_alpha) after it."""
+        if self.actor_updates == 0 and self.cfg.alpha_before_first_step is not None:
+            return torch.tensor(self.cfg.alpha_before_first_step, device=self.device)
         return self.log_alpha.detach().exp()
 
     # -- acting --------------------------------------------------------------------------------
@@ -238,25 +350,40 @@ class SACAgent:
 
     @torch.no_grad()
     def q_estimate(self, obs, action) -> np.ndarray:
-        """Mean over the ensemble of Q(s, a), [B], with dropout off (for REDQ's Q-bias plot)."""
+        """Mean over the ensemble of Q(s, a), [B], for REDQ's Q-bias plot; ``action`` is the
+        policy's [-1, 1] action. Dropout stays on (``cfg.q_bias_dropout``), with the diagnostic
+        stream's masks, or is turned off."""
         obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(-1, self.obs_dim)
         act_t = torch.as_tensor(action, dtype=torch.float32, device=self.device).reshape(-1, self.action_dim)
-        self.critic.eval()
-        q = self.critic(torch.cat([obs_t, act_t], -1)).mean(0).squeeze(-1)
-        self.critic.train()
-        return q.cpu().numpy()
+        x = torch.cat([obs_t, self.critic_action(act_t)], -1)
+        if self.cfg.q_bias_dropout:
+            self.critic.generator = self.diagnostic_gen
+            try:
+                q = self.critic(x)
+            finally:
+                self.critic.generator = self.update_gen
+        else:
+            self.critic.eval()
+            q = self.critic(x)
+            self.critic.train()
+        return q.mean(0).squeeze(-1).cpu().numpy()
 
     # -- learning ------------------------------------------------------------------------------
 
     def update(self, sampler: Sampler, agent_steps: int) -> dict[str, float]:
-        """G critic updates, each with a fresh target subset and a Polyak step, then the actor."""
+        """G critic updates, each with a fresh target subset and a Polyak step; the actor and
+        temperature at the last of them (and every ``policy_delay``-th), on that update's batch,
+        before or after its critic step (``cfg.actor_update_order``)."""
         cfg, metrics = self.cfg, {}
+        before = cfg.actor_update_order == "before_critic_step"
         for g in range(cfg.utd):
             batch = sampler.sample(cfg.batch_size)
-            metrics.update(self.update_critic(batch))
-            torch._foreach_lerp_(self._target, self._online, 1.0 - cfg.polyak)
-            last = g == cfg.utd - 1
-            if last or (cfg.policy_delay is not None and (g + 1) % cfg.policy_delay == 0):
+            with_actor = g == cfg.utd - 1 or (cfg.policy_delay is not None and (g + 1) % cfg.policy_delay == 0)
+            metrics.update(self.critic_gradient(batch))
+            if with_actor and before:
+                metrics.update(self.update_actor_and_alpha(batch))
+            self.critic_step()
+            if with_actor and not before:
                 metrics.update(self.update_actor_and_alpha(batch))
         # one host sync per call: the losses stay tensors until here
         return {**{k: float(v) for k, v in metrics.items()}, "updates": float(self.updates)}
@@ -274,34 +401,47 @@ class SACAgent:
         return int(low) + int(u.item() < frac)
 
     def update_critic(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """One whole critic update: the gradient, the Adam step and the Polyak step."""
+        metrics = self.critic_gradient(batch)
+        self.critic_step()
+        return metrics
+
+    def critic_gradient(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """The critic loss on ``batch`` (target from a freshly drawn subset) and its gradient in
+        the critics' ``.grad``; no parameter moves."""
         obs, next_obs = batch.obs.float(), batch.next_obs.float()
         with torch.no_grad():
             m = self.subset_size()
             subset = torch.randperm(self.cfg.num_critics, generator=self.update_gen, device=self.device)[:m]
             with self._autocast():
                 next_action, next_log_pi = self.actor.sample(next_obs, self.update_gen)
-                next_q = self.critic_target(torch.cat([next_obs, next_action], -1), subset)
+                next_q = self.critic_target(torch.cat([next_obs, self.critic_action(next_action)], -1), subset)
             y = target_q(batch.reward, batch.discount, next_q, next_log_pi, self.alpha)
         with self._autocast():
-            q = self.critic(torch.cat([obs, batch.action], -1))
+            q = self.critic(torch.cat([obs, self.critic_action(batch.action)], -1))
         bellman = critic_loss(q, y)
         penalty = critic_penalty(self.critic, self.cfg.l1, self.cfg.l2)
         self.critic_opt.zero_grad(set_to_none=True)
         (bellman + penalty).backward()
-        self.critic_opt.step()
-        self.updates += 1
         return {
             "critic_loss": bellman.detach() / self.cfg.num_critics,
             "critic_penalty": penalty.detach() if torch.is_tensor(penalty) else torch.zeros(()),
             "q_mean": q.detach().mean(),
         }
 
+    def critic_step(self) -> None:
+        """Adam on the critics' gradient, then target <- polyak target + (1 - polyak) online."""
+        self.critic_opt.step()
+        torch._foreach_lerp_(self._target, self._online, 1.0 - self.cfg.polyak)
+        self.updates += 1
+
     def update_actor_and_alpha(self, batch: Batch) -> dict[str, torch.Tensor]:
-        obs = batch.obs.float()
+        """The actor loss through the critics as they are now, its step, then the temperature's."""
+        obs, alpha = batch.obs.float(), self.alpha
         with self._autocast():
             action, log_pi = self.actor.sample(obs, self.update_gen)
-            q_pi = self.critic(torch.cat([obs, action], -1))
-        loss = actor_loss(q_pi, log_pi, self.alpha, self.cfg.policy_loss)
+            q_pi = self.critic(torch.cat([obs, self.critic_action(action)], -1))
+        loss = actor_loss(q_pi, log_pi, alpha, self.cfg.policy_loss)
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward(inputs=list(self.actor.parameters()))
         self.actor_opt.step()
@@ -327,6 +467,7 @@ class SACAgent:
             "alpha_opt": self.alpha_opt.state_dict(),
             "update_gen": self.update_gen.get_state(),
             "act_gen": self.act_gen.get_state(),
+            "diagnostic_gen": self.diagnostic_gen.get_state(),
             "updates": self.updates,
             "actor_updates": self.actor_updates,
         }
@@ -342,5 +483,6 @@ class SACAgent:
         self.alpha_opt.load_state_dict(state["alpha_opt"])
         self.update_gen.set_state(state["update_gen"])
         self.act_gen.set_state(state["act_gen"])
+        self.diagnostic_gen.set_state(state["diagnostic_gen"])
         self.updates = int(state["updates"])
         self.actor_updates = int(state["actor_updates"])

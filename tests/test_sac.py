@@ -236,8 +236,10 @@ def test_state_dict_round_trip_resumes_exactly():
 def test_same_seed_same_agent_different_seed_different_agent():
     cfg = SACConfig(hidden=16)
     a, b, c = SACAgent(2, 1, cfg, seed=0), SACAgent(2, 1, cfg, seed=0), SACAgent(2, 1, cfg, seed=1)
-    for pa, pb, pc in zip(a.critic.parameters(), b.critic.parameters(), c.critic.parameters()):
-        assert torch.equal(pa, pb) and not torch.equal(pa, pc)
+    for name, pa in a.critic.named_parameters():
+        pb, pc = b.critic.get_parameter(name), c.critic.get_parameter(name)
+        # the official init zeroes every bias, so only the weight matrices depend on the seed
+        assert torch.equal(pa, pb) and (name.endswith("bias") or not torch.equal(pa, pc)), name
     for pa, pb in zip(a.critic.parameters(), a.critic_target.parameters()):
         assert torch.equal(pa, pb)
 
