@@ -219,8 +219,9 @@ def build_trainer(spec: RunSpec):
     probe = make_env(0)
     obs_dim, action_dim = int(np.prod(probe.observation_space.shape)), int(np.prod(probe.action_space.shape))
     ar = int(getattr(probe, "action_repeat", 1))
+    bounds = getattr(probe, "action_bounds", None)  # MuJoCo's; the driving envs' own actions are [-1, 1]
     probe.close()
-    agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed)
+    agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
     if suite(spec) == "driving":
         policy = functools.partial(make_actor_policy, obs_dim, action_dim, cfg.hidden, cfg.depth,

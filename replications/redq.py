@@ -48,17 +48,18 @@ def replay_config(spec: RunSpec, obs_dim: int, action_dim: int) -> ReplayConfig:
                         n_step=int(run.get("n_step", 1)), discount=float(run.get("discount", 0.99)))
 
 
-def _dims(spec: RunSpec) -> tuple[int, int]:
+def _probe(spec: RunSpec) -> tuple[int, int, tuple]:
+    """Observation and action sizes, and the task's action bounds (the critics' action units)."""
     probe = env_factory(spec)(0)
-    dims = probe.observation_space.shape[0], probe.action_space.shape[0]
+    dims = probe.observation_space.shape[0], probe.action_space.shape[0], probe.action_bounds
     probe.close()
     return dims
 
 
 def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
     cfg = agent_config(spec)
-    obs_dim, action_dim = _dims(spec)
-    agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed)
+    obs_dim, action_dim, bounds = _probe(spec)
+    agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
     return OffPolicyTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
                             spec.settings["run"], spec.seed, replay_device)
@@ -67,7 +68,7 @@ def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
 def plan_figures(spec: RunSpec) -> dict:
     """What --dry-run shows: G critic updates per env step after the seed frames, and the replay."""
     cfg = agent_config(spec)
-    obs_dim, action_dim = _dims(spec)
+    obs_dim, action_dim, _ = _probe(spec)
     seed = int(spec.settings["run"].get("seed_frames", 0))
     updates = max(0, spec.budget - seed) * cfg.utd
     return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim))}
