@@ -108,7 +108,9 @@ def truncated_normal_sample(mu: torch.Tensor, std: float, clip: float | None,
 
 
 def linear_schedule(spec: str | float, step: int) -> float:
-    """DrQ-v2's ``utils.schedule``: a constant, or ``linear(init,final,duration)`` in agent steps."""
+    """DrQ-v2's ``utils.schedule`` in agent steps: a constant, ``linear(init,final,duration)``, or
+    ``step_linear(init,final1,duration1,final2,duration2)`` (linear to final1 over duration1, then
+    to final2 over the next duration2; step = duration1 still belongs to the first piece)."""
     if isinstance(spec, (int, float)):
         return float(spec)
     s = spec.strip()
@@ -116,11 +118,28 @@ def linear_schedule(spec: str | float, step: int) -> float:
         return float(s)
     except ValueError:
         pass
-    if not (s.startswith("linear(") and s.endswith(")")):
-        raise ValueError(f"bad schedule {spec!r}: expected a number or linear(init,final,duration)")
-    init, final, duration = (float(v) for v in s[len("linear("):-1].split(","))
-    mix = min(max(step / duration, 0.0), 1.0) if duration > 0 else 1.0
-    return (1.0 - mix) * init + mix * final
+    name, _, rest = s.partition("(")
+    arity = {"linear": 3, "step_linear": 5}
+    args = rest[:-1].split(",") if rest.endswith(")") else []
+    if name.strip() not in arity or len(args) != arity[name.strip()]:
+        raise ValueError(f"bad schedule {spec!r}: expected a number, linear(init,final,duration) or "
+                         "step_linear(init,final1,duration1,final2,duration2)")
+    try:
+        values = [float(v) for v in args]
+    except ValueError:
+        raise ValueError(f"bad schedule {spec!r}: its arguments must be numbers") from None
+    if name.strip() == "linear":
+        init, final, duration = values
+        return _mix(init, final, step / duration if duration > 0 else 1.0)
+    init, final1, duration1, final2, duration2 = values
+    if step <= duration1:
+        return _mix(init, final1, step / duration1 if duration1 > 0 else 1.0)
+    return _mix(final1, final2, (step - duration1) / duration2 if duration2 > 0 else 1.0)
+
+
+def _mix(start: float, end: float, fraction: float) -> float:
+    mix = min(max(fraction, 0.0), 1.0)
+    return (1.0 - mix) * start + mix * end
 
 
 def count_parameters(*modules: nn.Module) -> int:

@@ -10,6 +10,11 @@ stored twice, so 1M pixel transitions cost 1M frames (DrQ-v2 PR #17's RAM compla
 n-step targets (Sutton & Barto, 7.1): ``R = sum_k gamma^k r_{t+k}`` over at most n steps,
 stopping at the episode's end; the bootstrap discount is ``gamma^m`` where m steps were summed,
 and 0 when the episode *terminated* in them. A time-limit end (truncation) still bootstraps.
+Which starts are drawn: by default only those with n transitions left in their episode, as the
+official DrQ-v2 buffer draws them (facebookresearch/drqv2 ``replay_buffer.py`` ``_sample``:
+``idx`` up to ``episode_len - nstep + 1``), so every target sums n rewards and the last n - 1
+transitions of an episode are never a start; ``ReplayConfig.short_tails`` also draws those,
+with their shortened returns. With n = 1 the two are the same.
 
 Storage is a ring of ``capacity`` slots on any torch device (the GPU keeps sampling off the
 host); indices are drawn from an explicit ``torch.Generator`` kept on the CPU so that the
@@ -39,6 +44,13 @@ class ReplayConfig:
     discount: float = 0.99
     pixels: bool = False
     """True stores uint8 frames; False float32 state vectors."""
+    short_tails: bool = False
+    """Also draw the last n - 1 transitions of each episode as starts, their n-step returns cut
+    at the episode's end (this module before issue #14; about (n - 1) / T of the draws, 0.4% at
+    n = 3 on a 500-step DMC episode). False [the official DrQ-v2 buffer]: only starts with n
+    transitions left in the episode. Note that with n > 1 and False, a transition within n - 1
+    steps of a *termination* is never drawn either, as in the official buffer (DMC episodes
+    never terminate)."""
 
 
 def replay_bytes(cfg: ReplayConfig) -> int:
@@ -114,14 +126,26 @@ class Replay:
         hi = self.total - n  # slots t..t+n must exist
         return lo, hi
 
+    def _startable(self, cand: torch.Tensor) -> torch.Tensor:
+        """Which absolute slots may start a transition: not an episode's final observation and,
+        unless ``short_tails``, with no final observation among the next n - 1 slots either."""
+        cap = self.cfg.capacity
+        span = 1 if self.cfg.short_tails else self.cfg.n_step
+        ended = torch.zeros(cand.shape, dtype=torch.bool)
+        for k in range(span):
+            ended |= self.final[((cand + k) % cap).to(self.device)].cpu()
+        return ~ended
+
     def sample_indices(self, batch_size: int) -> torch.Tensor:
         lo, hi = self._candidates()
         if hi <= lo:
             raise ValueError(f"replay holds too few transitions to sample ({len(self)} slots)")
         out = torch.empty(0, dtype=torch.int64)
-        while out.numel() < batch_size:  # rejection of episode-final slots (about 1 in 500)
+        while out.numel() < batch_size:  # rejection of slots that cannot start (about n in 500)
             cand = torch.randint(lo, hi, (2 * batch_size,), generator=self.generator)
-            ok = ~self.final[(cand % self.cfg.capacity).to(self.device)].cpu()
+            ok = self._startable(cand)
+            if not ok.any() and not self._startable(torch.arange(lo, hi)).any():
+                raise ValueError(f"replay holds no episode with {self.cfg.n_step} transitions to sample")
             out = torch.cat([out, cand[ok]])
         return out[:batch_size]
 

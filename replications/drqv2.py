@@ -8,7 +8,7 @@ import torch
 
 from agents.ddpg import DrQv2Agent, DrQv2Config
 from agents.replay import ReplayConfig
-from envs.dmc import DMCConfig, DMCEnv
+from envs.dmc import DMCConfig, DMCEnv, episode_agent_steps
 from replications.configs import config_from
 from replications.offpolicy import OffPolicyTrainer
 from replications.runner import RunSpec, agent_steps_for
@@ -19,17 +19,22 @@ def env_config(spec: RunSpec) -> DMCConfig:
 
 
 def replay_config(spec: RunSpec, env_cfg: DMCConfig) -> ReplayConfig:
-    """Slots = transitions + one per episode; no more than the budget can ever fill."""
+    """``run.replay_size`` counts transitions, as the official buffer does (it evicts whole
+    episodes once their transitions pass ``replay_buffer_size``); the ring needs one slot more
+    per episode (125 agent steps on reach_duplo, 1000 / action repeat on the suite). No more
+    than the budget can ever fill. ``run.replay_short_tails``: :class:`ReplayConfig`'s
+    ``short_tails`` (default False, the official sampling)."""
     run = spec.settings["run"]
     ar = env_cfg.action_repeat
     steps = agent_steps_for(spec.budget, ar)
-    episode_steps = 1000 // ar  # every DMC suite episode is 1000 physics steps
+    episode_steps = episode_agent_steps(env_cfg.task, ar)
     transitions = min(int(run["replay_size"]), steps)
-    capacity = transitions + transitions // episode_steps + 2
+    capacity = transitions + -(-transitions // episode_steps) + 2
     size = env_cfg.render_size or env_cfg.image_size
     return ReplayConfig(capacity=capacity, obs_shape=(3, size, size) if env_cfg.pixels else (0,),
                         action_dim=0, frame_stack=env_cfg.frame_stack if env_cfg.pixels else 1,
-                        n_step=int(run["n_step"]), discount=float(run["discount"]), pixels=env_cfg.pixels)
+                        n_step=int(run["n_step"]), discount=float(run["discount"]), pixels=env_cfg.pixels,
+                        short_tails=bool(run.get("replay_short_tails", False)))
 
 
 def agent_config(spec: RunSpec) -> DrQv2Config:
