@@ -330,7 +330,7 @@ class SACAgent:
         """The temperature the losses use now: ``alpha_before_first_step`` until the first
         temperature step, exp(log_alpha) after it."""
         if self.actor_updates == 0 and self.cfg.alpha_before_first_step is not None:
-            return torch.tensor(self.cfg.alpha_before_first_step, device=self.device)
+            return torch.tensor(self.cfg.alpha_before_first_step, dtype=self.log_alpha.dtype, device=self.device)
         return self.log_alpha.detach().exp()
 
     # -- acting --------------------------------------------------------------------------------
