@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 from envs import gl
-from envs.dmc import DMCConfig, DMCEnv, split_task
+from envs.dmc import EPISODE_STEPS, SUITE_EPISODE_STEPS, DMCConfig, DMCEnv, episode_agent_steps, split_task
 
 
 def make(task="cartpole_balance", **kw):
@@ -77,3 +78,27 @@ def test_missing_gl_is_one_line_naming_debian_packages(monkeypatch):
         gl.select_backend()
     msg = str(e.value)
     assert "\n" not in msg and "apt-get install -y libegl1 libgl1 libosmesa6" in msg
+
+
+@pytest.mark.parametrize("pixels", [True, False])
+def test_gymnasium_env_checker_passes(pixels):
+    env = make() if pixels else DMCEnv(DMCConfig("cartpole_balance", pixels=False), seed=0)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=5)
+    draw = env.np_random.integers(1 << 30)
+    env.reset(seed=5)
+    assert env.np_random.integers(1 << 30) == draw  # reset(seed=...) seeds np_random, as the API requires
+
+
+def test_reach_duplo_passes_the_checker_and_its_episode_is_125_agent_steps():
+    """The manipulation task is another code path; its 10 s at a 0.04 s control step is 250 control
+    steps (the suite's are 1000), so 125 agent steps at DrQ-v2's action repeat 2. (Stepping a whole
+    episode renders 250 frames, minutes in software GL; test_time_limit_is_truncation_and_counts_frames
+    covers the step loop's ending.)"""
+    env = DMCEnv(DMCConfig("reach_duplo", action_repeat=2), seed=0)
+    check_env(env, skip_render_check=True)
+    inner = env._env
+    assert round(inner._time_limit / inner.control_timestep()) == EPISODE_STEPS["reach_duplo"] == 250
+    assert episode_agent_steps("reach_duplo", 2) == 125
+    suite_env = make("walker_walk")
+    assert suite_env._env._step_limit == SUITE_EPISODE_STEPS and episode_agent_steps("walker_walk", 8) == 125

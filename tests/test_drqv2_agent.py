@@ -41,6 +41,20 @@ def test_schedule_counts_agent_steps():
         linear_schedule("cosine(1,2)", 0)
 
 
+@pytest.mark.parametrize("step, expected", [(0, 1.0), (50, 0.75), (100, 0.5), (150, 0.3), (200, 0.1), (10 ** 6, 0.1)])
+def test_step_linear_schedule_is_the_official_two_piece_form(step, expected):
+    """utils.schedule's step_linear(init,final1,duration1,final2,duration2): 1.0 -> 0.5 over 100
+    agent steps, then 0.5 -> 0.1 over the next 100; step 100 itself is the end of the first piece."""
+    assert linear_schedule("step_linear(1.0,0.5,100,0.1,100)", step) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("spec", ["step_linear(1,0.5,100)", "linear(1,2)", "linear(a,b,c)", "step_linear 1,2,3,4,5"])
+def test_malformed_schedules_are_one_line_errors(spec):
+    with pytest.raises(ValueError) as err:
+        linear_schedule(spec, 0)
+    assert "\n" not in str(err.value) and "bad schedule" in str(err.value)
+
+
 def test_truncated_normal_clips_noise_and_keeps_gradient():
     mu = torch.full((1000, 2), 0.99, requires_grad=True)
     g = torch.Generator().manual_seed(0)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 from envs.mujoco import SUBSTITUTION, TASKS, make_mujoco
 
@@ -82,3 +83,15 @@ def test_unknown_task_is_one_line_value_error():
         make_mujoco("HalfCheetah-v2", seed=0)
     assert "\n" not in str(err.value)
     assert "v5" in SUBSTITUTION
+
+
+@pytest.mark.parametrize("task", ALL)
+def test_gymnasium_env_checker_passes(task):
+    check_env(make_mujoco(task, seed=0), skip_render_check=True)
+
+
+@pytest.mark.parametrize("task, bound", [("InvertedPendulum-v5", 3.0), ("Humanoid-v5", 0.4), ("Pendulum-v1", 2.0)])
+def test_action_bounds_are_the_tasks(task, bound):
+    low, high = make_mujoco(task, seed=0).action_bounds
+    assert low == pytest.approx(np.full(low.shape, -bound)) and high == pytest.approx(np.full(high.shape, bound))
+    assert low.dtype == high.dtype == np.float64

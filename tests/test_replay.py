@@ -100,3 +100,46 @@ def test_same_seed_same_batches_and_state_round_trip():
 def test_replay_bytes_counts_frames_once():
     cfg = ReplayConfig(capacity=1000, obs_shape=(3, 84, 84), action_dim=6, frame_stack=3, pixels=True)
     assert 1000 * 3 * 84 * 84 <= replay_bytes(cfg) < 1000 * (3 * 84 * 84 + 64)
+
+
+def test_starts_need_n_transitions_left_in_their_episode_as_the_official_buffer():
+    """facebookresearch/drqv2 replay_buffer.py _sample draws idx up to episode_len - nstep + 1:
+    the last n - 1 transitions of an episode never start a sample. short_tails draws them too."""
+    def starts(short_tails):
+        r = Replay(ReplayConfig(capacity=100, obs_shape=(1, 2, 2), action_dim=1, n_step=2, discount=0.5,
+                                pixels=True, short_tails=short_tails), seed=0)
+        fill(r, [(0, 3, False), (10, 3, True), (20, 3, False)])  # slots 0-3, 4-7, 8-11; finals 3, 7, 11
+        return r, set(r.sample_indices(3000).tolist())
+
+    r, official = starts(False)
+    assert official == {0, 1, 4, 5, 8, 9}  # each episode's last transition (from 2, 6, 10) left out
+    b = batch_at(r, sorted(official))  # every target sums two rewards; from 5 it ends in the termination
+    assert b.discount[:, 0].tolist() == [0.25, 0.25, 0.25, 0.0, 0.25, 0.25]
+    _, tails = starts(True)
+    assert tails == {0, 1, 2, 4, 5, 6, 8, 9}
+
+
+def test_no_episode_long_enough_for_n_steps_is_a_one_line_error():
+    r = make(n_step=3)
+    fill(r, [(0, 2, False), (10, 2, False)])
+    with pytest.raises(ValueError, match="no episode with 3 transitions") as err:
+        r.sample_indices(4)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("task, episode_slots", [("reach_duplo", 8000), ("cheetah_run", 2000)])
+def test_drqv2_replay_holds_the_official_million_transitions(task, episode_slots):
+    """run.replay_size counts transitions (the official replay_buffer_size); the ring adds one slot
+    per episode: 1M / 125 agent steps on reach_duplo, 1M / 500 on the suite at action repeat 2."""
+    import protocols
+    from replications import drqv2
+    from replications.runner import RunSpec
+
+    proto = protocols.load_paper("drqv2")
+    settings = proto.resolve("paper", "drqv2", task).as_dict()
+    spec = RunSpec(paper="drqv2", tier="paper", arm="drqv2", task=task, seed=0, budget=proto.budget("paper", task),
+                   settings=settings, settings_hash="x", protocol_sha=proto.sha256, run_dir="/tmp/unused")
+    cfg = drqv2.replay_config(spec, drqv2.env_config(spec))
+    assert cfg.capacity == 1_000_000 + episode_slots + 2 and cfg.n_step == 3 and not cfg.short_tails
+    settings["run"]["replay_short_tails"] = True
+    assert drqv2.replay_config(spec, drqv2.env_config(spec)).short_tails
