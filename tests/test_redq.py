@@ -113,7 +113,7 @@ def test_ci_check_is_not_replicated_at_learning_rate_zero(tmp_path):
     proto = protocols.load_paper("redq")
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     frozen = {"agent": {"lr": 0.0, "utd": 1, "batch_size": 16}, "run": {"eval_every_frames": check.budget}}
-    for seed in range(check.min_seeds):
+    for seed in proto.tiers["ci"].seeds:
         spec = spec_for(tmp_path, task=check.task, seed=seed, budget=check.budget, extra=[frozen])
         assert execute(spec, registry.build_trainer, quiet=True) == "ok"
     report = rep.build(tmp_path / "redq" / "ci")
