@@ -10,6 +10,7 @@ BENCHMARKS = {
     "augment": "benchmarks.augment",
     "redq-update": "benchmarks.redq_update",
     "drq-update": "benchmarks.drq_update",
+    "verdicts": "benchmarks.verdicts",
 }
 
 

@@ -1,0 +1,250 @@
+"""Simulated sweeps whose answer is known: how often each verdict rule says what.
+
+Every rate here runs the real rule (``reports.checks``, ``reports.inference``, ``reports.history``)
+on seeds drawn from a stated model, with a fixed random seed, so the figures are reproducible:
+
+- coverage: how often an interval holds the true value (goal >= 93% at every seed count);
+- false replicated: a true value a quarter band outside the band, called replicated (goal <= 5%);
+- false not replicated: a true value at the paper's, called not replicated (goal <= 5%);
+- false ordering: no true difference, "A beats B" called (goal <= 5%);
+- false regression: no true change, a paper's night flags a regression (goal <= 5% a night);
+- power: a method at the paper's value, called replicated, per protocol tier (goal >= 80%).
+
+``replicate bench verdicts`` prints them; the README carries the table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from reports import checks as C
+from reports import history
+from reports import inference as I
+from reports import stats
+
+SEED_COUNTS = (2, 3, 5, 10)
+STALL_FRACTION = 0.2
+"""Skewed seeds: this share of seeds stalls, far below the others (a common RL failure)."""
+
+
+def draw(rng: np.random.Generator, n: int, mean: float = 0.0, sd: float = 1.0, skewed: bool = False,
+         size: int | None = None) -> np.ndarray:
+    """Seeds from N(mean, sd), or with STALL_FRACTION of them stalled at mean - 4 sd (N(., sd/4))."""
+    shape = (n,) if size is None else (size, n)
+    x = rng.normal(mean, sd, shape)
+    if skewed:
+        stall = rng.random(shape) < STALL_FRACTION
+        x = np.where(stall, rng.normal(mean - 4 * sd, sd / 4, shape), x)
+    return x
+
+
+def true_mean(mean: float = 0.0, sd: float = 1.0, skewed: bool = False) -> float:
+    return mean - 4 * sd * STALL_FRACTION if skewed else mean
+
+
+def rate(outcomes: list[bool]) -> float:
+    return float(np.mean(outcomes)) if outcomes else math.nan
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def coverage(n: int, reps: int, rng: np.random.Generator, skewed: bool = False, method: str = "t") -> float:
+    """How often the interval for the mean of n seeds holds the true mean."""
+    mu = true_mean(skewed=skewed)
+    hits = []
+    for x in draw(rng, n, skewed=skewed, size=reps):
+        if method == "t":
+            iv = I.t_interval(x)
+            lo, hi = iv.lo, iv.hi
+        else:  # the percentile bootstrap the report used before (rliable's, for comparison)
+            _, lo, hi = stats.bootstrap_ci(x, "mean", 1000, 0.95, rng)
+        hits.append(lo <= mu <= hi)
+    return rate(hits)
+
+
+def median_coverage(n: int, reps: int, rng: np.random.Generator, censor_at: float | None = None) -> float:
+    """Order-statistic interval for the median (right-censored at ``censor_at``): coverage of the
+    true median 0 of N(0, 1); an unbounded interval (too few seeds) covers trivially, so n < 6
+    reads 1.0 and says nothing."""
+    hits = []
+    for x in draw(rng, n, size=reps):
+        c = np.zeros(n, bool) if censor_at is None else x > censor_at
+        t = np.where(c, censor_at if censor_at is not None else 0.0, x)
+        iv = I.median_interval(t, c)
+        hits.append(iv.lo <= 0.0 <= iv.hi if not iv.lo_open else iv.lo < 0.0 <= iv.hi)
+    return rate(hits)
+
+
+def welch_coverage(n: int, reps: int, rng: np.random.Generator, paper_n: int = 10, sd_ratio: float = 1.0) -> float:
+    """The interval for ours minus the paper's (Welch's error, Hsu's df): coverage of the true
+    difference 0, our seeds' sd ``sd_ratio`` times the paper's."""
+    hits = []
+    for paper, x in zip(draw(rng, paper_n, size=reps), draw(rng, n, 0.0, sd_ratio, size=reps)):
+        iv = I.welch_interval(x, I.Reference(float(paper.mean()), samples=tuple(paper)))
+        hits.append(iv.lo <= 0.0 <= iv.hi)
+    return rate(hits)
+
+
+def fieller_coverage(n: int, reps: int, rng: np.random.Generator) -> float:
+    """Fieller's interval for a ratio of means 2 (N(20, 2) over N(10, 1)): coverage."""
+    hits = []
+    for a, b in zip(draw(rng, n, 20.0, 2.0, size=reps), draw(rng, n, 10.0, 1.0, size=reps)):
+        iv = I.fieller_interval(a, b)
+        hits.append(iv.lo <= 2.0 <= iv.hi)
+    return rate(hits)
+
+
+# ----------------------------------------------------------------------------- verdict rates
+
+BAND_HALF = 1.0
+"""Band half-width in units of the seeds' sd (the project's bands are about one seed sd)."""
+
+
+def verdict_rates(rule: Callable[[np.ndarray], C.CheckResult], truth: float, n: int, reps: int,
+                  rng: np.random.Generator, skewed: bool = False) -> dict[str, float]:
+    """Share of each verdict when ``rule`` judges n seeds whose true mean is ``truth``."""
+    offset = truth - true_mean(skewed=skewed)
+    out = {C.REPLICATED: 0, C.NOT_REPLICATED: 0, C.INCONCLUSIVE: 0}
+    for x in draw(rng, n, offset, skewed=skewed, size=reps):
+        out[rule(x).verdict] += 1
+    return {k: v / reps for k, v in out.items()}
+
+
+def one_sample_rule(band_half: float = BAND_HALF):
+    """A value check against a published value taken as exact: band [-h, h] around 0."""
+    return lambda x: C.value_check(x, 0.0, (-band_half, band_half))
+
+
+def two_sample_rule(paper: np.ndarray, band_half: float = BAND_HALF):
+    """A value check against the paper's seeds ``paper`` (true mean 0), margin +-h."""
+    ref = I.Reference(float(np.mean(paper)), samples=tuple(float(v) for v in paper))
+    return lambda x: C.value_check(x, ref, (ref.value - band_half, ref.value + band_half))
+
+
+def two_sample_rates(truth: float, n: int, reps: int, rng: np.random.Generator, paper_n: int = 10,
+                     band_half: float = BAND_HALF, skewed: bool = False) -> dict[str, float]:
+    """Verdict shares against the paper's seeds, a fresh paper drawn each time (both sides random)."""
+    out = {C.REPLICATED: 0, C.NOT_REPLICATED: 0, C.INCONCLUSIVE: 0}
+    offset = truth - true_mean(skewed=skewed)
+    papers = draw(rng, paper_n, -true_mean(skewed=skewed), skewed=skewed, size=reps)
+    for paper, x in zip(papers, draw(rng, n, offset, skewed=skewed, size=reps)):
+        out[two_sample_rule(paper, band_half)(x).verdict] += 1
+    return {k: v / reps for k, v in out.items()}
+
+
+def at_least_rates(truth: float, n: int, reps: int, rng: np.random.Generator) -> dict[str, float]:
+    """An at-least gate at threshold 0 on n seeds with true mean ``truth``."""
+    return verdict_rates(lambda x: C.at_least_check(x, 0.0), truth, n, reps, rng)
+
+
+def ordering_false_rate(n: int, reps: int, rng: np.random.Generator, skewed: bool = False) -> float:
+    """No true difference: how often "A beats B" is called replicated."""
+    hits = 0
+    for a, b in zip(draw(rng, n, skewed=skewed, size=reps), draw(rng, n, skewed=skewed, size=reps)):
+        hits += C.ordering_check(a, b).verdict == C.REPLICATED
+    return hits / reps
+
+
+def diverged_replicated_rate(n: int, reps: int, rng: np.random.Generator, diverged_fraction: float = 0.2) -> float:
+    """Seeds at the paper's value, 20% of them (at least one) diverged and carried at a value the
+    rule cannot tell from a good one: how often "replicated" comes out (the rule withholds it)."""
+    hits = 0
+    k = max(1, round(n * diverged_fraction))
+    for x in draw(rng, n, size=reps):
+        hits += C.value_check(x, 0.0, (-BAND_HALF, BAND_HALF),
+                              account=C.SeedAccount.complete(n, diverged=k)).verdict == C.REPLICATED
+    return hits / reps
+
+
+def steps_rates(truth_median: float, n: int, reps: int, rng: np.random.Generator, budget: float,
+                band: tuple[float, float]) -> dict[str, float]:
+    """Steps-to-threshold: crossings ~ N(truth, 1) censored at ``budget``, judged against ``band``."""
+    out = {C.REPLICATED: 0, C.NOT_REPLICATED: 0, C.INCONCLUSIVE: 0}
+    for x in draw(rng, n, truth_median, size=reps):
+        c = x > budget
+        out[C.steps_to_threshold_check(np.where(c, budget, x), c, 0.0, band, budget).verdict] += 1
+    return {k: v / reps for k, v in out.items()}
+
+
+def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generator, holm: bool = True) -> float:
+    """No true change: how often one night of a paper (``tasks`` rows, n seeds each side) flags a
+    regression, through history.compare (Welch + Holm), or per row at 5% without Holm."""
+    flagged = 0
+    for _ in range(reps):
+        new, old = [], {}
+        for t in range(tasks):
+            row = {"tier": "nightly", "arm": "a", "task": f"t{t}", "metric": "return@1", "budget": 1,
+                   "protocol_sha256": "p", "checks": "c", "diverged_seeds": [], "failed_seeds": [],
+                   "seeds": n, "value": 0.0, "ci_lo": 0.0, "ci_hi": 0.0}
+            new.append({**row, "values": list(rng.normal(0, 1, n))})
+            old[("nightly", "a", f"t{t}")] = {**row, "values": list(rng.normal(0, 1, n))}
+        if holm:
+            flagged += any(r["change"] == "regression" for r in history.compare(new, old))
+        else:
+            flagged += any(I.welch_test_less(r["values"], old[(r["tier"], r["arm"], r["task"])]["values"]) <= 0.05
+                           for r in new)
+    return flagged / reps
+
+
+# ----------------------------------------------------------------------------- power per tier
+
+
+def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: float | None = None) -> float | None:
+    """P(replicated) for one protocol check when our n seeds come from a method at the paper's
+    value: resampled from the paper's own seeds where published, else N(value, sd) with the
+    published spread (or ``spread``, e.g. a ci gate's measured sd). None where no model exists
+    (orderings, ratios, or no spread known)."""
+    e = check.expected
+    if check.kind not in ("value", "at_least", "steps_to_threshold"):
+        return None
+    ref = I.Reference(e.value, e.spread, e.seeds, e.per_seed, e.per_seed_censored)
+    sd = spread if spread is not None else e.spread
+    if check.kind == "at_least" and len(e.per_seed) >= 2:
+        # a ci gate's measured seeds: too few to resample, so a normal with their mean and sd
+        return _gate_power(check, float(np.mean(e.per_seed)), float(np.std(e.per_seed, ddof=1)), n, reps, rng)
+    hits = 0
+    for _ in range(reps):
+        if e.per_seed:
+            idx = rng.integers(0, len(e.per_seed), n)
+            x = np.asarray(e.per_seed)[idx]
+            cens = np.asarray(e.per_seed_censored or [False] * len(e.per_seed))[idx]
+        elif sd:
+            x = rng.normal(e.value, sd, n)
+            cens = np.zeros(n, bool)
+        else:
+            return None
+        if check.kind == "value":
+            res = C.value_check(x, ref, check.band, check.statistic)
+        elif check.kind == "at_least":
+            res = C.at_least_check(x, check.threshold if check.threshold is not None else e.value, check.statistic)
+        else:
+            x = np.minimum(np.maximum(x, 0.0), check.budget)
+            cens = cens | (x >= check.budget)
+            res = C.steps_to_threshold_check(x, cens, ref, check.band, check.budget, statistic=check.statistic)
+        hits += res.verdict == C.REPLICATED
+    return hits / reps
+
+
+def _gate_power(check, mean: float, sd: float, n: int, reps: int, rng: np.random.Generator) -> float:
+    thr = check.threshold if check.threshold is not None else check.expected.value
+    return float(np.mean([C.at_least_check(x, thr, check.statistic).verdict == C.REPLICATED
+                          for x in rng.normal(mean, sd, (reps, n))]))
+
+
+def seeds_for_power(check, target: float, reps: int, rng: np.random.Generator, spread: float | None = None,
+                    max_seeds: int = 60) -> int | None:
+    """The fewest seeds (up to max_seeds) at which check_power reaches ``target``."""
+    lo, hi = 2, max_seeds
+    if (check_power(check, hi, reps, rng, spread) or 0.0) < target:
+        return None
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if (check_power(check, mid, reps, rng, spread) or 0.0) >= target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
