@@ -21,8 +21,8 @@ from dataclasses import replace
 
 import torch
 
-from agents.ddpg import DrQv2Agent, DrQv2Config
-from agents.sac_pixel import PixelSACAgent, PixelSACConfig
+from agents.drqv2 import DrQv2Agent, DrQv2Config
+from agents.pixel_sac import PixelSACAgent, PixelSACConfig
 from agents.types import Batch
 
 

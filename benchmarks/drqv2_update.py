@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from agents import augment
-from agents.ddpg import DrQv2Agent, DrQv2Config
+from agents.drqv2 import DrQv2Agent, DrQv2Config
 from agents.replay import Replay, ReplayConfig
 
 
@@ -42,7 +42,7 @@ def _replay(n: int, size: int, action_dim: int, device: str) -> Replay:
 def official_layout(agent: DrQv2Agent):
     """Run ``agent`` the way the official code does: NCHW encoder, grid_sample shift on floats,
     (c, h, w) flattening, and the actor's backward through the critic's parameters too."""
-    import agents.ddpg as ddpg
+    import agents.drqv2 as ddpg
 
     saved_shift, saved_forward, saved_actor = ddpg.augment.random_shift, agent.encoder.forward, agent.update_actor
     agent.encoder.to(memory_format=torch.contiguous_format)
@@ -115,7 +115,7 @@ def loop_frames_per_hour(device: str, agent_steps: int = 200) -> dict:
     """The whole training loop on cartpole_balance at 84x84, timed after a short seed phase."""
     import protocols
     from replications import drqv2
-    from replications.runner import RunSpec
+    from harness.runner import RunSpec
 
     proto = protocols.load_paper("drqv2")
     seed_steps = 100

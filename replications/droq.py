@@ -27,11 +27,11 @@ import torch
 
 from agents.replay import ReplayConfig, replay_bytes
 from agents.sac import Actor, SACAgent, SACConfig
-from replications.collectors import CollectorConfig, ParallelCollectorTrainer, utd_at, validate_schedule
-from replications.configs import config_from
-from replications.offpolicy import OffPolicyTrainer
-from replications.runner import RunSpec
-from replications.seeding import seed_stream
+from harness.collectors import CollectorConfig, ParallelCollectorTrainer, utd_at, validate_schedule
+from harness.configs import config_from
+from harness.offpolicy import OffPolicyTrainer
+from harness.runner import RunSpec
+from harness.seeding import seed_stream
 
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
 """The ci control (replications/control.py): lr 0, and no gradient steps, which could not move

@@ -2,16 +2,16 @@
 
 The same builder serves RAD (replications/rad.py) and DrQ-v2's "SAC instead of DDPG" ablation
 (the ``sac`` arm of protocols/drqv2.toml, dispatched from replications/drqv2.py): all three run
-:class:`agents.sac_pixel.PixelSACAgent` in the standard off-policy trainer.
+:class:`agents.pixel_sac.PixelSACAgent` in the standard off-policy trainer.
 """
 
 from __future__ import annotations
 
-from agents.sac_pixel import PixelSACAgent, PixelSACConfig
-from replications.configs import config_from
+from agents.pixel_sac import PixelSACAgent, PixelSACConfig
+from harness.configs import config_from
 from replications.drqv2 import dmc_plan_figures, dmc_trainer
-from replications.offpolicy import OffPolicyTrainer
-from replications.runner import RunSpec
+from harness.offpolicy import OffPolicyTrainer
+from harness.runner import RunSpec
 
 DDPG_ONLY = frozenset({"num_expl_steps", "stddev_schedule", "stddev_clip"})
 """DrQ-v2 agent settings with no meaning for SAC; the drqv2 ``sac`` arm inherits and drops them."""
@@ -37,6 +37,6 @@ def plan_figures(spec: RunSpec) -> dict:
     return dmc_plan_figures(spec, agent_config(spec).update_every_steps)
 
 
-# Learning disabled for replications.control: lr 0 for the networks and the temperature, so no
+# Learning disabled for replicate.lr0_control: lr 0 for the networks and the temperature, so no
 # gradient step can change the policy; the control skips them (seed phase = the whole budget).
 LEARNING_DISABLED = {"agent": {"lr": 0.0, "alpha_lr": 0.0}, "run": {"seed_frames": "budget"}}

@@ -6,12 +6,12 @@ import dataclasses
 
 import torch
 
-from agents.ddpg import DrQv2Agent, DrQv2Config
+from agents.drqv2 import DrQv2Agent, DrQv2Config
 from agents.replay import ReplayConfig
 from envs.dmc import DMCConfig, DMCEnv, episode_agent_steps
-from replications.configs import config_from
-from replications.offpolicy import OffPolicyTrainer
-from replications.runner import RunSpec, agent_steps_for
+from harness.configs import config_from
+from harness.offpolicy import OffPolicyTrainer
+from harness.runner import RunSpec, agent_steps_for
 
 
 def env_config(spec: RunSpec) -> DMCConfig:
@@ -89,6 +89,6 @@ def dmc_plan_figures(spec: RunSpec, update_every_steps: int) -> dict:
     return {"updates": updates, "replay_bytes": memory_bytes(spec)}
 
 
-# Learning disabled for replications.control: with lr 0 no gradient step can change the policy,
+# Learning disabled for replicate.lr0_control: with lr 0 no gradient step can change the policy,
 # so the control also skips them (seed phase = the whole budget) and costs little beyond env steps.
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}

@@ -10,8 +10,8 @@ from __future__ import annotations
 import dataclasses
 
 from envs.lidar.geometry import SPECS
-from replications.lidar_trainer import LidarTrainer, LidarTrainerConfig
-from replications.runner import RunSpec
+from harness.lidar_trainer import LidarTrainer, LidarTrainerConfig
+from harness.runner import RunSpec
 
 TRAINER_KEYS = {f.name for f in dataclasses.fields(LidarTrainerConfig)}
 
@@ -40,6 +40,6 @@ def plan_figures(spec: RunSpec) -> dict:
     return {"updates": updates, "mapper_updates": updates, "replay_bytes": replay}
 
 
-# Learning disabled for replications.control: the mapper never changes, so its reconstruction
+# Learning disabled for replicate.lr0_control: the mapper never changes, so its reconstruction
 # stays at the untrained network's and the ci gate must fail.
 LEARNING_DISABLED = {"agent": {"mapper_lr": 0.0}}

@@ -13,9 +13,9 @@ import torch
 from agents.replay import ReplayConfig, replay_bytes
 from agents.sac import SACAgent, SACConfig
 from envs.mujoco import make_mujoco
-from replications.configs import config_from
-from replications.offpolicy import OffPolicyTrainer
-from replications.runner import RunSpec
+from harness.configs import config_from
+from harness.offpolicy import OffPolicyTrainer
+from harness.runner import RunSpec
 
 ENV_SETTINGS = frozenset({"full_observation"})
 """Env settings a protocol may give; anything else is a typo, refused at plan time."""
@@ -75,6 +75,6 @@ def plan_figures(spec: RunSpec) -> dict:
 
 
 
-# Learning disabled for replications.control: with lr 0 no gradient step changes a network, so
+# Learning disabled for replicate.lr0_control: with lr 0 no gradient step changes a network, so
 # the control also skips them (the whole budget is seed phase) and costs only env steps.
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import protocols
-from replications import provenance
+from harness import provenance
 from reports import checks as C
 from reports import stats
 from reports.rrd import write_rrd

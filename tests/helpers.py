@@ -6,7 +6,7 @@ import csv
 from pathlib import Path
 
 import protocols
-from replications.runner import RunSpec
+from harness.runner import RunSpec
 
 TINY = {
     "env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256},

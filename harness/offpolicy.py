@@ -1,0 +1,169 @@
+"""The standard off-policy trainer: one env, one replay, one agent (DrQ-v2, SAC, REDQ, DroQ, DrQ, RAD).
+
+Every random stream is derived from the run's root seed by name, and each episode's env seed
+from its index, so a run restored from a checkpoint taken at an episode boundary continues
+exactly as if it had never stopped (on the CPU).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+
+from agents.replay import Replay, ReplayConfig
+from harness.seeding import seed_stream
+from harness.trainer import Diverged
+
+Q_EXPLODED = 1e6
+
+
+class OffPolicyTrainer:
+    def __init__(self, make_env: Callable[[int], object], agent, replay_cfg: ReplayConfig, run: dict,
+                 seed: int, replay_device: str = "cpu") -> None:
+        self.make_env = make_env
+        self.seed = seed
+        self.env = make_env(seed_stream(seed, "train_env"))
+        self._eval_env = None
+        self.agent = agent
+        self.action_repeat = int(getattr(self.env, "action_repeat", 1))
+        self.replay = Replay(replay_cfg, seed_stream(seed, "replay"), replay_device)
+        self.stored_channels = replay_cfg.obs_shape[0]
+        self.seed_frames = int(run.get("seed_frames", 0))
+        self.random_steps = int(run.get("random_steps", 0))
+        self.eval_episodes = int(run.get("eval_episodes", 10))
+        self.discount = float(run.get("discount", 0.99))
+        self.action_rng = np.random.default_rng(seed_stream(seed, "random_actions"))
+        self.env_steps = self.agent_steps = self.updates = 0
+        self.episodes = self.evaluations = 0
+        self._obs = None
+        self.episode_return = 0.0
+        self.last_episode_return = float("nan")
+        self.cost = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
+
+    @property
+    def at_episode_boundary(self) -> bool:
+        return self._obs is None
+
+    def _store_view(self, obs: np.ndarray) -> np.ndarray:
+        """Only the newest frame of a pixel stack goes to the replay."""
+        return obs[-self.stored_channels:] if obs.ndim == 3 else obs
+
+    def step(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        if self._obs is None:
+            self._obs, _ = self.env.reset(seed=seed_stream(self.seed, "train_episode", self.episodes))
+            self.replay.start_episode(self._store_view(self._obs))
+            self.episode_return = 0.0
+        if self.agent_steps < self.random_steps:
+            action = self.action_rng.uniform(-1.0, 1.0, self.env.action_space.shape).astype(np.float32)
+        else:
+            action = self.agent.act(self._obs, self.agent_steps, eval_mode=False)
+        t1 = time.perf_counter()
+        metrics: dict[str, float] = {}
+        if self.env_steps >= self.seed_frames:
+            metrics = self.agent.update(self.replay, self.agent_steps)
+            self.updates = int(getattr(self.agent, "updates", self.updates))
+            check_finite(metrics)
+        t2 = time.perf_counter()
+        obs, reward, terminated, truncated, _ = self.env.step(action)
+        self.replay.add(action, reward, self._store_view(obs), terminated, truncated)
+        self.episode_return += float(reward)
+        self.agent_steps += 1
+        self.env_steps += self.action_repeat
+        if terminated or truncated:
+            self._obs = None
+            self.episodes += 1
+            self.last_episode_return = self.episode_return
+            metrics = {**metrics, "episode_return": self.episode_return}
+        else:
+            self._obs = obs
+        t3 = time.perf_counter()
+        self.cost["collect_s"] += (t1 - t0) + (t3 - t2)
+        self.cost["update_s"] += t2 - t1
+        return metrics
+
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic policy for ``eval_episodes`` episodes on a separate env whose seeds are
+        derived from the evaluation index, so evaluating never shifts a training stream."""
+        t0 = time.perf_counter()
+        if self._eval_env is None:
+            self._eval_env = self.make_env(seed_stream(self.seed, "eval_env"))
+        returns, bias = [], []
+        for ep in range(self.eval_episodes):
+            obs, _ = self._eval_env.reset(seed=seed_stream(self.seed, "eval_episode", self.evaluations, ep))
+            total, done, trace = 0.0, False, []
+            while not done:
+                action = self.agent.act(obs, self.agent_steps, eval_mode=True)
+                next_obs, reward, terminated, truncated, _ = self._eval_env.step(action)
+                if ep == 0 and hasattr(self.agent, "q_estimate"):
+                    trace.append((obs, action, float(reward)))
+                total += float(reward)
+                done = terminated or truncated
+                obs = next_obs
+            returns.append(total)
+            if trace:
+                bias = normalized_q_bias(self.agent, trace, self.discount)
+        self.evaluations += 1
+        self.cost["eval_s"] += time.perf_counter() - t0
+        out = {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+               "episodes": len(returns)}
+        if len(bias):
+            out["q_bias_mean"], out["q_bias_std"] = float(np.mean(bias)), float(np.std(bias))
+        return out
+
+    def state_dict(self) -> dict:
+        return {
+            "agent": self.agent.state_dict(), "replay": self.replay.state_dict(),
+            "counters": {"env_steps": self.env_steps, "agent_steps": self.agent_steps,
+                         "updates": self.updates, "episodes": self.episodes,
+                         "evaluations": self.evaluations},
+            "action_rng": self.action_rng.bit_generator.state, "cost": dict(self.cost),
+            "mid_episode": self._obs is not None,
+        }
+
+    def load_state_dict(self, s: dict) -> None:
+        self.agent.load_state_dict(s["agent"])
+        self.replay.load_state_dict(s["replay"])
+        for k, v in s["counters"].items():
+            setattr(self, k, int(v))
+        self.action_rng.bit_generator.state = s["action_rng"]
+        self.cost = dict(s["cost"])
+        if s.get("mid_episode"):
+            # Interrupted mid-episode: the env state is gone, so the stored part of the episode
+            # ends here as a time-limit cut (it bootstraps) and training starts a new episode.
+            self.replay.close_episode()
+            self.episodes += 1
+        self._obs = None
+
+    def close(self) -> None:
+        for env in (self.env, self._eval_env):
+            if env is not None:
+                env.close()
+
+
+def check_finite(metrics: dict[str, float]) -> None:
+    for k, v in metrics.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise Diverged(f"{k} is {v}")
+    for k in ("q_mean", "target_q"):
+        if abs(metrics.get(k, 0.0)) > Q_EXPLODED:
+            raise Diverged(f"{k} = {metrics[k]:.3g} exceeds {Q_EXPLODED:.0g}")
+
+
+def normalized_q_bias(agent, trace: list, discount: float) -> np.ndarray:
+    """REDQ's normalized Q bias: (Q(s,a) - G_MC(s,a)) / |mean G_MC| along one evaluation episode."""
+    rewards = np.array([r for _, _, r in trace])
+    mc = np.zeros_like(rewards)
+    acc = 0.0
+    for i in range(len(rewards) - 1, -1, -1):
+        acc = rewards[i] + discount * acc
+        mc[i] = acc
+    obs = np.stack([o for o, _, _ in trace])
+    act = np.stack([a for _, a, _ in trace])
+    with torch.no_grad():
+        q = np.asarray(agent.q_estimate(obs, act), dtype=np.float64).reshape(-1)
+    return (q - mc) / max(abs(mc.mean()), 1e-8)

@@ -1,0 +1,1 @@
+"""The command line: `replicate list | PAPER | report | nightly | doctor | bench` (docs/DESIGN.md)."""

@@ -1,0 +1,172 @@
+"""The learning-disabled control: every check must be able to fail.
+
+    python -m replicate.lr0_control PAPER [--out DIR]      run the ci tier at lr 0: its gates must not pass
+    python -m replicate.lr0_control PAPER --gates DIR      the ci tier under DIR: its gates must pass
+
+A ci gate passes only when its verdict is *replicated* (its whole interval at or above the
+threshold). The control runs the paper's `ci` tier with learning disabled (learning rate 0: the
+networks never change) into a separate directory, writes its report, and exits 0 only if no
+required check passes there (each reads not replicated, or inconclusive: it says which), so the
+gates really do tell a learning agent from an untrained one. ``--gates`` is the other half: on
+the real ci tier every required gate must read replicated, or CI is red (an inconclusive gate
+has not shown learning). Each paper module states its ``LEARNING_DISABLED`` settings delta. Where
+the learning rate is 0, gradient steps cannot change the policy, so a module may also skip them
+(``seed_frames`` = budget) to make the control cost little more than the evaluations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import protocols
+from harness import runner, sweep
+from replications import registry
+from harness.offpolicy import OffPolicyTrainer
+from reports import report as rep
+
+
+def control_runs(paper: str, out: str) -> list[sweep.PlannedRun]:
+    """The ci tier's runs of the arms its required gates read, with learning disabled."""
+    proto, runs = sweep.plan(paper, "ci", out)
+    gated = {a for c in proto.checks if c.required and "ci" in c.tiers for a in (c.arm, c.other_arm) if a}
+    delta = registry.module(paper).LEARNING_DISABLED
+    planned = []
+    for r in runs:
+        if r.spec.arm not in gated:
+            continue
+        settings = protocols.Settings(**r.spec.settings).merged(delta).as_dict()
+        run = settings["run"]
+        if run.get("seed_frames") == "budget":
+            run["seed_frames"] = r.spec.budget
+        spec = replace(r.spec, settings=settings,
+                       settings_hash=protocols.settings_hash({"settings": settings, "control": "lr0"}))
+        planned.append(replace(r, spec=spec))
+    return planned
+
+
+def evaluation_frames(budget: int, every: int, action_repeat: int) -> list[int]:
+    """The env steps at which the runner evaluates: first at 0, then at the first agent step past
+    each multiple of ``every``, and once more at the end if the last was earlier."""
+    frames, next_eval, steps = [], 0, 0
+    while steps < budget:
+        if steps >= next_eval:
+            frames.append(steps)
+            next_eval += every
+        steps += action_repeat
+    if not frames or frames[-1] < steps:
+        frames.append(steps)
+    return frames
+
+
+def evaluate_untouched(spec, quiet: bool = True) -> str:
+    """A learning-disabled off-policy run, evaluations only: with lr 0 and no gradient step
+    (``seed_frames`` = budget) the agent never changes, and the off-policy trainer evaluates on
+    its own env seeded by the evaluation index, so collecting the budget's random steps cannot
+    change one evaluation. Writes the run directory the runner would (manifest, eval.csv,
+    done.json) for the cost of the evaluations; ``test_control`` pins it equal to a full run."""
+    run_dir = Path(spec.run_dir)
+    done = runner.read_done(run_dir)
+    if done is not None and done.get("status") == "ok":
+        return "skipped"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("eval.csv", "train.csv", "done.json"):
+        (run_dir / name).unlink(missing_ok=True)
+    trainer = registry.build_trainer(spec)
+    ar = trainer.action_repeat
+    runner.write_manifest(spec, run_dir, ar)
+    log = runner.CsvLog(run_dir / "eval.csv", runner.EVAL_COLUMNS)
+    t0 = time.time()
+    frames = evaluation_frames(spec.budget, int(spec.settings["run"].get("eval_every_frames", 10_000)), ar)
+    for i, f in enumerate(frames):
+        trainer.env_steps, trainer.agent_steps, trainer.evaluations = f, f // ar, i
+        log.write({"env_steps": f, "agent_steps": f // ar, "updates": 0, **trainer.evaluate(),
+                   "wall_s": time.time() - t0})
+    log.close()
+    trainer.close()
+    runner.write_json_atomic(run_dir / "done.json", {
+        "status": "ok", "reason": "", "wall_s": time.time() - t0, "env_steps": frames[-1],
+        "agent_steps": frames[-1] // ar, "updates": 0, "action_repeat": ar,
+        "control": "evaluations only (learning disabled; collection cannot change them)"})
+    if not quiet:
+        print(f"{spec.key}: control evaluated {len(frames)} times", file=sys.stderr)
+    return "ok"
+
+
+def evaluate_one(job) -> str:
+    """Module-level, so the local pool can run it: one control Job, evaluations only."""
+    return evaluate_untouched(runner.RunSpec(**job.payload["spec"]))
+
+
+def _runs_evaluations_only(spec) -> bool:
+    """Whether a control run may skip collection: an off-policy trainer that never updates."""
+    if int(spec.settings["run"].get("seed_frames", 0)) < spec.budget:
+        return False
+    trainer = registry.build_trainer(spec)
+    try:
+        return isinstance(trainer, OffPolicyTrainer)
+    finally:
+        trainer.close()
+
+
+def run_control(paper: str, out: str, workers: int = 1) -> Path:
+    """Run the control's runs (evaluations only where that is exact) and write its report."""
+    runs = control_runs(paper, out)
+    fast = bool(runs) and _runs_evaluations_only(runs[0].spec)
+    sweep.run(runs, "local", workers, quiet=True, fn=evaluate_one if fast else None)
+    tier_dir = Path(out) / paper / "ci"
+    rep.write(tier_dir)
+    return tier_dir
+
+
+def has_required_gate(paper: str) -> bool:
+    return any(c.required and "ci" in c.tiers for c in protocols.load_paper(paper).checks)
+
+
+def gates_pass(tier_dir: Path) -> int:
+    """Exit status for ``--gates``: 0 when every required ci check under ``tier_dir`` replicated."""
+    report = json.loads((tier_dir / "report.json").read_text())
+    required = [c for c in report["checks"] if c["required"]]
+    for c in required:
+        print(f"ci gate {c['id']}: {c['verdict']}: {c['reason']}")
+    short = [c for c in required if c["verdict"] != "replicated"]
+    if short or not required:
+        print(f"ci gates: {len(short)} of {len(required)} required check(s) did not pass (replicated)", file=sys.stderr)
+        return 1
+    print(f"ci gates: all {len(required)} required ci check(s) replicated")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m replicate.lr0_control")
+    p.add_argument("paper")
+    p.add_argument("--out", default="ci-runs-lr0")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--gates", metavar="DIR", help="check the finished ci tier under DIR instead: its gates must pass")
+    a = p.parse_args(argv)
+    if not has_required_gate(a.paper):
+        print(f"lr=0 control: {a.paper}'s ci tier has no required gate yet; nothing to show failing")
+        return 0
+    if a.gates:
+        return gates_pass(Path(a.gates) / a.paper / "ci")
+    tier_dir = run_control(a.paper, a.out, a.workers)
+    report = json.loads((tier_dir / "report.json").read_text())
+    required = [c for c in report["checks"] if c["required"]]
+    passed = [c for c in required if c["verdict"] == "replicated"]
+    for c in required:
+        print(f"lr=0 control {c['id']}: {c['verdict']}: {c['reason']}")
+    if passed:
+        print(f"lr=0 control: {len(passed)} required check(s) passed with learning disabled", file=sys.stderr)
+        return 1
+    decided = sum(c["verdict"] == "not_replicated" for c in required)
+    print(f"lr=0 control: none of {len(required)} required ci check(s) passes with learning disabled, as it must "
+          f"({decided} not replicated, {len(required) - decided} inconclusive)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

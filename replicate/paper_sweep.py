@@ -1,0 +1,88 @@
+"""`replicate PAPER`: plan a paper's sweep, refuse bad input before any run starts, run it on a
+backend and write its report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from harness import sweep
+from harness.backends import BackendOptions
+from harness.runner import RunError, prepare
+from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
+from replications.registry import PAPERS
+from reports import report as rep
+
+
+def _paper_parser(paper: str) -> argparse.ArgumentParser:
+    p = Parser(prog=f"replicate {paper}", description=f"run the {paper} sweep")
+    p.add_argument("--tier", default="paper", choices=["ci", "nightly", "paper"], help="protocol tier")
+    p.add_argument("--budget", help="env steps per run (frames, before action repeat): 100k, 1M, 2.5e5, 500_000")
+    p.add_argument("--arms", nargs="+", help="arms to run (default: the tier's)")
+    p.add_argument("--tasks", nargs="+", help="tasks to run (default: the tier's)")
+    p.add_argument("--seeds", nargs="+", help="seeds: a list (0 1 2) or a range (0-4)")
+    p.add_argument("--out", default="runs", help="sweep root directory")
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda[:i]")
+    p.add_argument("--backend", default="local", choices=["local", "slurm", "ray"])
+    p.add_argument("--workers", type=int, default=None, help="runs in parallel (local backend)")
+    p.add_argument("--partition", help="Slurm partition (--backend slurm)")
+    p.add_argument("--account", help="Slurm account (--backend slurm)")
+    p.add_argument("--array-parallelism", type=int, default=64, help="Slurm array tasks at once")
+    p.add_argument("--ray-address", help="address of a running Ray cluster (--backend ray); default: a local one")
+    p.add_argument("--resume", action="store_true", help="resume interrupted runs (always done; kept for scripts)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    return p
+
+
+def cmd_paper(paper: str, argv: list[str]) -> int:
+    if paper not in PAPERS:
+        raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(PAPERS))}; "
+                         "commands: list, report, doctor, bench, nightly)")
+    a = _paper_parser(paper).parse_args(argv)
+    try:
+        budget = sweep.parse_budget(a.budget) if a.budget is not None else None
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    seeds = parse_seeds(a.seeds)
+    if a.workers is not None and a.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    device = resolve_device(a.device)
+    workers = a.workers or sweep.default_workers()
+    out = Path(a.out)
+    if not a.dry_run:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / ".write-test").write_text("")
+            (out / ".write-test").unlink()
+        except OSError as e:
+            raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
+    try:
+        proto, runs = sweep.plan(paper, a.tier, a.out, budget, a.arms, a.tasks, seeds, device)
+        sweep.print_plan(proto, runs, file=sys.stdout if a.dry_run else sys.stderr)
+        sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
+    except RunError as e:
+        raise UsageError(str(e)) from None
+    if a.dry_run:
+        return EXIT_OK
+    for r in runs:  # refuse protocol mismatches before any run starts
+        try:
+            prepare(r.spec)
+        except RunError as e:
+            raise UsageError(str(e)) from None
+    tier_dir = out / paper / a.tier
+    rep.record_request(tier_dir, {r.spec.arm for r in runs}, {r.spec.task for r in runs},
+                       {r.spec.seed for r in runs}, max(r.spec.budget for r in runs))
+    options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
+                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+    statuses = sweep.run(runs, a.backend, workers, quiet=a.quiet, options=options)
+    code = EXIT_OK if all(s in ("ok", "skipped") for s in statuses.values()) else EXIT_FAILED
+
+    report = rep.write(tier_dir)
+    s = report["summary"]
+    print(f"{paper}/{a.tier}: {s['replicated']} replicated, {s['not_replicated']} not replicated, "
+          f"{s['inconclusive']} inconclusive of {s['checks']} checks; report: {tier_dir / 'report.md'}")
+    if rep.failed(report):
+        code = EXIT_FAILED
+    return code

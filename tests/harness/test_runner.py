@@ -1,0 +1,102 @@
+"""The runner: determinism, resume equals a straight run, interruption, damage, mismatches."""
+
+import json
+import os
+
+import pytest
+
+from replications import registry
+from harness.runner import Interrupted, RunError, execute, prepare
+from tests.helpers import eval_rows, interrupting, tiny_spec
+
+
+def test_same_seed_twice_gives_identical_eval_csv(tmp_path):
+    a = tiny_spec(tmp_path / "a")
+    b = tiny_spec(tmp_path / "b")
+    assert execute(a, registry.build_trainer, quiet=True) == "ok"
+    assert execute(b, registry.build_trainer, quiet=True) == "ok"
+    rows = eval_rows(a.run_dir)
+    assert rows == eval_rows(b.run_dir)
+    assert [int(r["env_steps"]) for r in rows] == [0, 1000, 2000, 3000]
+    assert int(rows[-1]["updates"]) > 0
+    done = json.loads(open(os.path.join(a.run_dir, "done.json")).read())
+    assert done["status"] == "ok" and done["env_steps"] == 3000 and done["agent_steps"] == 375
+    manifest = json.loads(open(os.path.join(a.run_dir, "manifest.json")).read())
+    assert manifest["agent_steps"] == 375 and manifest["action_repeat"] == 8
+    assert "torch" in manifest["versions"] and manifest["settings_hash"] == a.settings_hash
+
+
+def test_resume_after_interrupt_equals_a_straight_run(tmp_path, monkeypatch):
+    straight = tiny_spec(tmp_path / "straight", budget=4000)
+    assert execute(straight, registry.build_trainer, quiet=True) == "ok"
+
+    spec = tiny_spec(tmp_path / "resumed", budget=4000)
+    with pytest.raises(Interrupted):
+        execute(spec, interrupting(registry.build_trainer, 2000), quiet=True)
+    assert os.path.exists(os.path.join(spec.run_dir, "checkpoint.pt"))
+    assert not os.path.exists(os.path.join(spec.run_dir, "done.json"))
+    assert [int(r["env_steps"]) for r in eval_rows(spec.run_dir)] == [0, 1000]
+    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert eval_rows(spec.run_dir) == eval_rows(straight.run_dir)
+
+
+def test_finished_run_is_skipped(tmp_path):
+    spec = tiny_spec(tmp_path, budget=1000)
+    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, registry.build_trainer, quiet=True) == "skipped"
+
+
+def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):
+    spec = tiny_spec(tmp_path, budget=1000)
+    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    changed = tiny_spec(tmp_path, budget=1000, extra={"agent": {"lr": 3e-4}})
+    with pytest.raises(RunError, match=r"settings\.agent\.lr \(0\.0001 -> 0\.0003\)"):
+        prepare(changed)
+
+
+def test_corrupted_checkpoint_is_moved_aside_and_results_kept(tmp_path, capsys):
+    spec = tiny_spec(tmp_path, budget=2000)
+
+    with pytest.raises(Interrupted):
+        execute(spec, interrupting(registry.build_trainer, 1000), quiet=True)
+    ckpt = os.path.join(spec.run_dir, "checkpoint.pt")
+    with open(ckpt, "wb") as f:
+        f.write(b"not a checkpoint")
+    old_rows = eval_rows(spec.run_dir)
+    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert "unreadable checkpoint" in capsys.readouterr().err
+    aside = [d for d in os.listdir(spec.run_dir) if d.startswith("aside-")]
+    assert len(aside) == 1
+    kept = eval_rows(os.path.join(spec.run_dir, aside[0]))
+    assert kept == old_rows and open(os.path.join(spec.run_dir, aside[0], "checkpoint.pt"), "rb").read() == b"not a checkpoint"
+
+
+def test_non_finite_loss_stops_the_run_as_diverged(tmp_path):
+    spec = tiny_spec(tmp_path, budget=2000)
+
+    def build_diverging(s):
+        trainer = registry.build_trainer(s)
+        update = trainer.agent.update
+
+        def bad_update(sampler, agent_steps):
+            out = update(sampler, agent_steps)
+            return {**out, "critic_loss": float("nan")} if out else out
+
+        trainer.agent.update = bad_update
+        return trainer
+
+    assert execute(spec, build_diverging, quiet=True) == "diverged"
+    done = json.loads(open(os.path.join(spec.run_dir, "done.json")).read())
+    assert done["status"] == "diverged" and "critic_loss is nan" in done["reason"]
+
+
+def test_unwritable_output_is_one_clear_error(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    spec = tiny_spec(ro / "sub", budget=1000)
+    if os.geteuid() == 0:  # root writes anywhere; use a path under a file instead
+        (tmp_path / "file").write_text("")
+        spec = tiny_spec(tmp_path / "file" / "sub", budget=1000)
+    with pytest.raises(RunError, match="not writable"):
+        prepare(spec)
