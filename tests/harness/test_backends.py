@@ -17,7 +17,7 @@ import pytest
 from harness.backends import BackendOptions, Job, Resources, run_jobs
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
+ROOT = HERE.parents[1]
 
 
 def toy_run(job: Job) -> str:
