@@ -24,7 +24,7 @@ import pytest
 from harness.collectors import (CollectorConfig, CollectorError, CollectorPool, ParallelCollectorTrainer,
                                      SequenceChecker, utd_at, validate_schedule)
 
-MAIN = Path(__file__).resolve().parents[1]
+MAIN = Path(__file__).resolve().parents[2]
 
 
 class CounterEnv(gym.Env):
@@ -240,7 +240,7 @@ def test_collectors_exit_when_the_learner_is_killed(tmp_path):
     """SIGKILL leaves no chance for cleanup: collectors must notice their parent is gone."""
     script = textwrap.dedent(f"""
         import json, os, signal, sys
-        sys.path[:0] = [{str(MAIN)!r}, {str(MAIN / 'tests')!r}]
+        sys.path[:0] = [{str(MAIN)!r}, {str(MAIN / 'tests' / 'harness')!r}]
         import multiprocessing as mp
         import test_collectors as tc
         tr = tc.trainer(1)

@@ -11,7 +11,7 @@ import pytest
 from replicate import cli
 from harness.sweep import parse_budget
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("text,value", [("100k", 100_000), ("1M", 1_000_000), ("1.1M", 1_100_000),

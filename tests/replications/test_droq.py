@@ -22,7 +22,7 @@ from replications import droq
 from harness.collectors import utd_at
 from harness.runner import RunSpec, execute
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 MUJOCO = ("hopper", "walker2d", "ant", "humanoid")
 
 
