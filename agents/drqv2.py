@@ -18,8 +18,8 @@ import torch
 import torch.nn.functional as F
 
 from agents import augment
-from agents.networks import (DDPGActor, PixelEncoder, TwinCritic, linear_schedule, orthogonal_init,
-                             truncated_normal_sample)
+from agents.networks import (DDPGActor, PixelEncoder, TwinCritic, autocast, linear_schedule, orthogonal_init,
+                             seeded_init, soft_update_, truncated_normal_sample)
 from agents.types import Batch, Sampler
 
 
@@ -64,13 +64,14 @@ def actor_loss(qs: torch.Tensor) -> torch.Tensor:
 
 
 class DrQv2Agent:
+    estimates_q = False  # no q_estimate (agents.types.Agent)
+
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, cfg: DrQv2Config, seed: int) -> None:
         self.cfg = cfg
         self.action_dim = action_dim
         self.device = torch.device(cfg.device)
         dev = self.device
-        with torch.random.fork_rng(devices=[]):  # seed the init without touching global state
-            torch.manual_seed(seed)
+        with seeded_init(seed):  # seed the init without touching global state
             self.encoder = PixelEncoder(obs_shape[0], obs_shape[-1], cfg.filters)
             rd = self.encoder.repr_dim
             self.actor = DDPGActor(rd, action_dim, cfg.feature_dim, cfg.hidden_dim)
@@ -91,7 +92,7 @@ class DrQv2Agent:
 
     # ------------------------------------------------------------------ acting
     def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast_bf16)
+        return autocast(self.device, self.cfg.autocast_bf16)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, agent_steps: int, eval_mode: bool) -> np.ndarray:
@@ -122,9 +123,7 @@ class DrQv2Agent:
                 h_next = self.encoder(next_obs)
         metrics = self.update_critic(h, batch.action, batch.reward, batch.discount, h_next, std)
         metrics.update(self.update_actor(h.detach(), std))
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()),
-                                 cfg.critic_target_tau)
+        soft_update_(self.critic_target.parameters(), self.critic.parameters(), cfg.critic_target_tau)
         self.updates += 1
         return metrics
 

@@ -9,12 +9,13 @@ iteration. ``tests/test_ensemble.py`` pins the ensemble to a plain loop of criti
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from agents.networks import init_linear_
 
 
 class EnsembleLinear(nn.Module):
@@ -47,15 +48,10 @@ class EnsembleLinear(nn.Module):
 
     @torch.no_grad()
     def reset_parameters(self, generator: torch.Generator | None = None, init: str = "torch") -> None:
-        bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
         for e in range(self.members):
             w = torch.empty(self.out_features, self.in_features)
             b = torch.zeros(self.out_features)
-            if init == "xavier":
-                nn.init.xavier_uniform_(w, gain=1.0, generator=generator)
-            else:
-                nn.init.kaiming_uniform_(w, a=math.sqrt(5), generator=generator)
-                nn.init.uniform_(b, -bound, bound, generator=generator)
+            init_linear_(w, b, generator, init)
             self.weight[e].copy_(w.T)
             self.bias[e, 0].copy_(b)
 

@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.lidar_mapper import SameConv3d, glorot_init
+from agents.networks import soft_update_
 from agents.prioritized import PrioritizedReplay
 
 Tracer = Callable[[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
@@ -245,9 +246,7 @@ class Critic(nn.Module):
 
 
 def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    with torch.no_grad():
-        for t, o in zip(target.parameters(), online.parameters()):
-            t.lerp_(o, tau)
+    soft_update_(target.parameters(), online.parameters(), tau)
 
 
 def _replay(cfg: PlannerConfig, cutout, action_shape, action_dtype) -> PrioritizedReplay:

@@ -1,14 +1,97 @@
-"""Building blocks shared by the learning rules: MLPs, the pixel encoders, actor and critic heads.
+"""Building blocks shared by the learning rules, each in one place: MLPs, the pixel encoders,
+actor and twin-Q heads, the squashed Gaussian, linear init from a generator, seeded network
+init, bf16 autocast and the soft target update.
 
 Critic ensembles with dropout, LayerNorm and spectral norm live in ``agents/ensemble.py``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterable, Iterator
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+
+# ------------------------------------------------------------------ randomness and precision
+@contextlib.contextmanager
+def seeded_init(seed: int) -> Iterator[None]:
+    """Build networks whose default init draws from ``seed``, leaving every caller's random
+    stream where it was: torch's CPU generator is forked, seeded and restored on exit. The one
+    idiom for modules whose constructors draw from torch's generator (``nn.Linear``,
+    ``nn.Conv2d``, ``orthogonal_init``); draws after init use named ``torch.Generator`` streams."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def autocast(device: torch.device, enabled: bool):
+    """bf16 autocast on ``device`` when ``enabled`` (CPU AMX / GPU tensor cores); a no-op otherwise."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
+@torch.no_grad()
+def soft_update_(target: Iterable[torch.Tensor], online: Iterable[torch.Tensor], tau: float) -> None:
+    """Polyak averaging, target <- target + tau (online - target), over matching parameter lists."""
+    torch._foreach_lerp_(list(target), list(online), tau)
+
+
+# --------------------------------------------------------------------------- initialization
+@torch.no_grad()
+def init_linear_(weight: torch.Tensor, bias: torch.Tensor, generator: torch.Generator | None,
+                 init: str = "torch", chunks: int = 1) -> None:
+    """One linear layer's ``weight`` ``[out, in]`` and ``bias`` drawn from ``generator``:
+    ``"torch"`` is ``nn.Linear``'s default (kaiming uniform with a = sqrt(5), uniform bias);
+    ``"xavier"`` the REDQ/DroQ codes' ``weights_init_`` (xavier uniform, gain 1, zero bias), with
+    ``chunks`` > 1 drawing the output rows as that many stacked layers, one after the other."""
+    if init == "xavier":
+        for rows in weight.chunk(chunks, dim=0):
+            nn.init.xavier_uniform_(rows, gain=1.0, generator=generator)
+        bias.zero_()
+        return
+    fan_in = weight.shape[1]
+    bound = 1.0 / math.sqrt(fan_in) if fan_in > 0 else 0.0
+    nn.init.kaiming_uniform_(weight, a=math.sqrt(5), generator=generator)
+    nn.init.uniform_(bias, -bound, bound, generator=generator)
+
+
+def reset_linear(layer: nn.Linear, generator: torch.Generator) -> None:
+    """``nn.Linear``'s default initialization, drawn from ``generator`` instead of the global RNG."""
+    init_linear_(layer.weight, layer.bias, generator, "torch")
+
+
+def xavier_linear(layer: nn.Linear, generator: torch.Generator, chunks: int = 1) -> None:
+    """The official ``weights_init_``: ``xavier_uniform_`` weight (gain 1), zero bias. ``chunks``
+    > 1 draws the output rows as that many stacked layers, one after the other (our actor's one
+    mean/log-std head is the official separate mean and log-std layers, fan_out = A each)."""
+    init_linear_(layer.weight, layer.bias, generator, "xavier", chunks)
+
+
+# ------------------------------------------------------------------------ squashed Gaussian
+TANH_EPSILON = 1e-6
+"""REDQ's ``ACTION_BOUND_EPSILON`` (redq/algos/core.py)."""
+
+
+def tanh_log_det(u: torch.Tensor, tanh_u: torch.Tensor, exact: bool) -> torch.Tensor:
+    """log |d tanh(u) / du| = log(1 - tanh(u)^2), elementwise: exactly, as
+    2 (log 2 - u - softplus(-2u)), or as the official ``log(1 - tanh(u)^2 + 1e-6)``."""
+    if exact:
+        return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+    return torch.log(1 - tanh_u.pow(2) + TANH_EPSILON)
+
+
+def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor,
+                      exact: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A reparameterized tanh-Gaussian draw a = tanh(mu + sigma eps), with the elementwise terms
+    of its log-probability: (a, log N(u; mu, sigma), log |d tanh(u)/du|). log pi(a) is the sum
+    over action dimensions of the second minus the third (callers keep their reduction order)."""
+    u = mean + log_std.exp() * eps
+    action = torch.tanh(u)
+    log_normal = -0.5 * eps.square() - log_std - 0.5 * math.log(2 * math.pi)
+    return action, log_normal, tanh_log_det(u, action, exact)
 
 
 def mlp(in_dim: int, hidden: int, out_dim: int, depth: int = 2) -> nn.Sequential:
@@ -81,18 +164,33 @@ class DDPGActor(nn.Module):
         return torch.tanh(self.policy(self.trunk(h)))
 
 
-class TwinCritic(nn.Module):
-    """Two Q heads on one shared trunk (DrQ-v2's critic); outputs stacked member-first [2, B, 1]."""
+class TwinQ(nn.Module):
+    """Two Q heads on features and action; outputs stacked member-first ``[2, ..., 1]``."""
 
-    def __init__(self, repr_dim: int, action_dim: int, feature_dim: int, hidden: int) -> None:
+    def __init__(self, feature_dim: int, action_dim: int, hidden: int) -> None:
         super().__init__()
-        self.trunk = nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
-        self.q1 = mlp(feature_dim + action_dim, hidden, 1, depth=2)
-        self.q2 = mlp(feature_dim + action_dim, hidden, 1, depth=2)
+        self._heads(feature_dim + action_dim, hidden)
+
+    def _heads(self, in_dim: int, hidden: int) -> None:
+        self.q1 = mlp(in_dim, hidden, 1, depth=2)
+        self.q2 = mlp(in_dim, hidden, 1, depth=2)
 
     def forward(self, h: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([self.trunk(h), action], dim=-1)
+        x = torch.cat([h, action], dim=-1)
         return torch.stack([self.q1(x), self.q2(x)])
+
+
+class TwinCritic(TwinQ):
+    """:class:`TwinQ` on one shared trunk (DrQ-v2's critic); outputs stacked member-first [2, B, 1].
+    The trunk is built before the heads, as the official critic draws its init."""
+
+    def __init__(self, repr_dim: int, action_dim: int, feature_dim: int, hidden: int) -> None:
+        nn.Module.__init__(self)
+        self.trunk = nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
+        self._heads(feature_dim + action_dim, hidden)
+
+    def forward(self, h: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return super().forward(self.trunk(h), action)
 
 
 def truncated_normal_sample(mu: torch.Tensor, std: float, clip: float | None,
@@ -143,13 +241,8 @@ def _mix(start: float, end: float, fraction: float) -> float:
 
 
 def count_parameters(*modules: nn.Module) -> int:
+    """Parameters of the modules together (done.json's ``parameters``)."""
     return sum(p.numel() for m in modules for p in m.parameters())
-
-
-def fan_in_uniform_(w: torch.Tensor, fan_in: int, generator: torch.Generator | None = None) -> torch.Tensor:
-    """nn.Linear's default weight init (kaiming uniform with a=sqrt(5)) from an explicit generator."""
-    bound = 1.0 / math.sqrt(fan_in) if fan_in > 0 else 0.0
-    return w.uniform_(-bound, bound, generator=generator)
 
 
 class SACAEEncoder(nn.Module):

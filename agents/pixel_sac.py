@@ -28,11 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from agents import augment
-from agents.networks import SACAEEncoder, feature_head, mlp, orthogonal_init
+from agents.networks import (SACAEEncoder, TwinQ, autocast, feature_head, mlp, orthogonal_init, seeded_init,
+                             soft_update_, squashed_gaussian)
 from agents.types import Batch, Sampler
 
 
@@ -131,19 +131,6 @@ def temperature_loss(alpha: torch.Tensor, log_pi: torch.Tensor, target_entropy: 
 # ---------------------------------------------------------------------------------------------
 
 
-class TwinQ(nn.Module):
-    """Two Q heads on the encoder's features; outputs stacked member-first ``[2, ..., 1]``."""
-
-    def __init__(self, feature_dim: int, action_dim: int, hidden: int) -> None:
-        super().__init__()
-        self.q1 = mlp(feature_dim + action_dim, hidden, 1, depth=2)
-        self.q2 = mlp(feature_dim + action_dim, hidden, 1, depth=2)
-
-    def forward(self, h: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([h, action], dim=-1)
-        return torch.stack([self.q1(x), self.q2(x)])
-
-
 class SquashedGaussianActor(nn.Module):
     """Its own LayerNorm head on (detached) conv features, then an MLP to a tanh-Gaussian."""
 
@@ -162,14 +149,13 @@ class SquashedGaussianActor(nn.Module):
         """a = tanh(mu + std eps) with its log-probability (tanh change of variables)."""
         mu, log_std = self(conv)
         eps = torch.randn(mu.shape, generator=generator, device=generator.device).to(mu)
-        u = mu + log_std.exp() * eps
-        a = torch.tanh(u)
-        log_pi = (-0.5 * eps.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
-        log_pi = log_pi - (2 * (math.log(2.0) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
-        return a, log_pi
+        a, log_normal, log_det = squashed_gaussian(mu, log_std, eps, exact=True)
+        return a, log_normal.sum(-1, keepdim=True) - log_det.sum(-1, keepdim=True)
 
 
 class PixelSACAgent:
+    estimates_q = False  # no q_estimate (agents.types.Agent)
+
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, cfg: PixelSACConfig, seed: int) -> None:
         self.cfg = cfg.validate()
         self.action_dim = action_dim
@@ -182,14 +168,15 @@ class PixelSACAgent:
         # What the encoder sees: 84 after a crop of 100, the 108 canvas after a translate, the
         # rendered size after a window or a pixel augmentation.
         size = self.eval_view(torch.zeros((1, *obs_shape), dtype=torch.uint8)).shape[-1]
-        torch.manual_seed(seed)  # network init only; every later draw uses the named generators
-        self.encoder = SACAEEncoder(obs_shape[0], size, cfg.filters, cfg.feature_dim, cfg.feature_tanh).to(dev)
-        self.critic = TwinQ(cfg.feature_dim, action_dim, cfg.hidden_dim).to(dev)
-        self.actor = SquashedGaussianActor(self.encoder.repr_dim, action_dim, cfg).to(dev)
-        for m in (self.encoder, self.critic, self.actor):
-            m.apply(orthogonal_init)
-        self.encoder_target = SACAEEncoder(obs_shape[0], size, cfg.filters, cfg.feature_dim, cfg.feature_tanh).to(dev)
-        self.critic_target = TwinQ(cfg.feature_dim, action_dim, cfg.hidden_dim).to(dev)
+        with seeded_init(seed):  # network init only; every later draw uses the named generators
+            self.encoder = SACAEEncoder(obs_shape[0], size, cfg.filters, cfg.feature_dim, cfg.feature_tanh).to(dev)
+            self.critic = TwinQ(cfg.feature_dim, action_dim, cfg.hidden_dim).to(dev)
+            self.actor = SquashedGaussianActor(self.encoder.repr_dim, action_dim, cfg).to(dev)
+            for m in (self.encoder, self.critic, self.actor):
+                m.apply(orthogonal_init)
+            self.encoder_target = SACAEEncoder(obs_shape[0], size, cfg.filters, cfg.feature_dim,
+                                               cfg.feature_tanh).to(dev)
+            self.critic_target = TwinQ(cfg.feature_dim, action_dim, cfg.hidden_dim).to(dev)
         self.encoder_target.load_state_dict(self.encoder.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.log_alpha = torch.tensor(math.log(cfg.init_temperature), device=dev, requires_grad=True)
@@ -210,7 +197,7 @@ class PixelSACAgent:
         return self.log_alpha.exp()
 
     def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast_bf16)
+        return autocast(self.device, self.cfg.autocast_bf16)
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -279,10 +266,8 @@ class PixelSACAgent:
     @torch.no_grad()
     def update_targets(self) -> None:
         """Q_bar <- tau Q + (1 - tau) Q_bar; the encoder with its own (larger) rate."""
-        torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()),
-                             self.cfg.critic_target_tau)
-        torch._foreach_lerp_(list(self.encoder_target.parameters()), list(self.encoder.parameters()),
-                             self.cfg.encoder_tau)
+        soft_update_(self.critic_target.parameters(), self.critic.parameters(), self.cfg.critic_target_tau)
+        soft_update_(self.encoder_target.parameters(), self.encoder.parameters(), self.cfg.encoder_tau)
 
     # -------------------------------------------------------------- checkpoint
     _MODULES = ("encoder", "critic", "actor", "encoder_target", "critic_target", "critic_opt", "actor_opt",

@@ -36,10 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from agents.ensemble import EnsembleMLP, weight_penalty
+from agents.networks import autocast, reset_linear, soft_update_, squashed_gaussian, xavier_linear
+from agents.networks import TANH_EPSILON, tanh_log_det  # noqa: F401  (this module's names for them)
 from agents.types import Batch, Sampler
 
 
@@ -195,36 +196,6 @@ def temperature_loss(log_alpha, log_pi, target_entropy):
 # ---------------------------------------------------------------------------------------------
 
 
-@torch.no_grad()
-def reset_linear(layer: nn.Linear, generator: torch.Generator) -> None:
-    """``nn.Linear``'s default initialization, drawn from ``generator`` instead of the global RNG."""
-    bound = 1.0 / math.sqrt(layer.in_features)
-    nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
-    nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
-
-
-@torch.no_grad()
-def xavier_linear(layer: nn.Linear, generator: torch.Generator, chunks: int = 1) -> None:
-    """The official ``weights_init_``: ``xavier_uniform_`` weight (gain 1), zero bias. ``chunks``
-    > 1 draws the output rows as that many stacked layers, one after the other (our actor's one
-    mean/log-std head is the official separate mean and log-std layers, fan_out = A each)."""
-    for rows in layer.weight.chunk(chunks, dim=0):
-        nn.init.xavier_uniform_(rows, gain=1.0, generator=generator)
-    layer.bias.zero_()
-
-
-TANH_EPSILON = 1e-6
-"""REDQ's ``ACTION_BOUND_EPSILON`` (redq/algos/core.py)."""
-
-
-def tanh_log_det(u: torch.Tensor, tanh_u: torch.Tensor, exact: bool) -> torch.Tensor:
-    """log |d tanh(u) / du| = log(1 - tanh(u)^2), elementwise: exactly, as
-    2 (log 2 - u - softplus(-2u)), or as the official ``log(1 - tanh(u)^2 + 1e-6)``."""
-    if exact:
-        return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
-    return torch.log(1 - tanh_u.pow(2) + TANH_EPSILON)
-
-
 class Actor(nn.Module):
     """Tanh-squashed Gaussian policy: an MLP giving the mean and the clamped log std."""
 
@@ -249,16 +220,16 @@ class Actor(nn.Module):
         log N(u; mu, sigma) - log(1 - tanh(u)^2), summed over action dimensions."""
         mean, log_std = self(obs)
         eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        u = mean + log_std.exp() * eps
-        action = torch.tanh(u)
-        log_normal = -0.5 * eps.square() - log_std - 0.5 * math.log(2 * math.pi)
-        return action, (log_normal - tanh_log_det(u, action, self.exact_log_prob)).sum(-1, keepdim=True)
+        action, log_normal, log_det = squashed_gaussian(mean, log_std, eps, self.exact_log_prob)
+        return action, (log_normal - log_det).sum(-1, keepdim=True)
 
 
 class SACAgent:
     """SAC with an ensemble critic (``agents.types.Agent``). The policy acts in [-1, 1]^A; the
     env rescales. ``action_bounds`` = the env's (low, high), for critics that see actions in the
     task's units (``SACConfig.critic_actions = "env"``); None means the task's bounds are +-1."""
+
+    estimates_q = True  # q_estimate below: REDQ's normalized Q bias
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: SACConfig, seed: int,
                  action_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -389,7 +360,7 @@ class SACAgent:
         return {**{k: float(v) for k, v in metrics.items()}, "updates": float(self.updates)}
 
     def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.autocast_bf16)
+        return autocast(self.device, self.cfg.autocast_bf16)
 
     def subset_size(self) -> int:
         """M for this update: M itself when whole, else floor(M) or floor(M) + 1 at random."""
@@ -432,7 +403,7 @@ class SACAgent:
     def critic_step(self) -> None:
         """Adam on the critics' gradient, then target <- polyak target + (1 - polyak) online."""
         self.critic_opt.step()
-        torch._foreach_lerp_(self._target, self._online, 1.0 - self.cfg.polyak)
+        soft_update_(self._target, self._online, 1.0 - self.cfg.polyak)
         self.updates += 1
 
     def update_actor_and_alpha(self, batch: Batch) -> dict[str, torch.Tensor]:

@@ -36,6 +36,12 @@ class Sampler(Protocol):
 class Agent(Protocol):
     """What the runner needs from a learning rule."""
 
+    updates: int
+    """Gradient steps taken so far (the trainer's ``updates`` column)."""
+    estimates_q: bool
+    """Whether the agent has ``q_estimate(obs, action) -> np.ndarray`` (its critics' Q of each
+    pair, REDQ's normalized Q bias): the trainer traces an evaluation episode only then."""
+
     def act(self, obs: np.ndarray, agent_steps: int, eval_mode: bool) -> np.ndarray:
         """An action in [-1, 1]^A for one observation (the env rescales)."""
 
