@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocols.settings import RunSettings, RunSettingsError
+
 PROTOCOL_DIR = Path(__file__).parent
 SECTIONS = ("env", "agent", "run")
 TIERS = ("ci", "nightly", "paper")
@@ -197,7 +199,19 @@ class _Reader:
         for s in SECTIONS:
             if s in self.table:
                 out[s] = dict(self.get(s, dict))
+        if "run" in out:
+            self.sub("run").check_run()
         return out
+
+    def check_run(self) -> None:
+        """Refuse a ``run`` table key that is not a :class:`RunSettings` field, or a mistyped value."""
+        for k in self.table:
+            if k not in RunSettings.keys():
+                self.fail(k, f"unknown run setting (known: {', '.join(RunSettings.keys())})")
+        try:
+            RunSettings.from_table(self.table)
+        except RunSettingsError as e:
+            raise ProtocolError(f"{self.file}: {self.where}.{e}") from None
 
 
 _SUFFIX = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
@@ -284,7 +298,10 @@ def load(path: str | Path) -> Protocol:
     paper = r.sub("paper")
     base = r.sub("settings")
     settings = Settings(**{s: dict(base.get(s, dict, {})) for s in SECTIONS})
+    base.sub("run", {}).check_run()
     presets = {k: dict(v) for k, v in r.get("presets", dict, {}).items()}
+    for k in presets:
+        r.sub("presets").sub(k).delta()
 
     tasks: dict[str, Task] = {}
     for tname, t in r.get("tasks", dict).items():
@@ -413,10 +430,6 @@ def load(path: str | Path) -> Protocol:
         path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
         band_rule=paper.get("band_rule", str, ""),
     )
-
-
-def available() -> list[str]:
-    return sorted(p.stem for p in PROTOCOL_DIR.glob("*.toml") if not p.stem.endswith("_expected"))
 
 
 def load_paper(paper: str) -> Protocol:

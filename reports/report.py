@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import protocols
+from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
 from reports import stats
@@ -224,7 +225,7 @@ def _read_arm(runs: list[Run], arm: str, task: str, asked: tuple[int, ...], need
 def evaluate_check(check: protocols.Check, runs: list[Run], asked: dict[tuple[str, str], tuple[int, ...]],
                    seed: int = 0) -> C.CheckResult:
     rs = [r for r in runs if r.arm == check.arm and r.task == check.task]
-    eval_every = int(rs[0].manifest["settings"]["run"].get("eval_every_frames", 10_000)) if rs else 10_000
+    eval_every = RunSettings.of(rs[0].manifest["settings"]).eval_every_frames if rs else RunSettings.eval_every_frames
     start, frames = _metric_span(check)
     seeds_a = asked.get((check.arm, check.task), ())
     seeds_b = asked.get((check.other_arm, check.task), ()) if check.other_arm else ()

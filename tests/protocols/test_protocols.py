@@ -9,8 +9,12 @@ from protocols import ProtocolError, derive
 
 
 def test_every_protocol_loads_and_every_expected_number_has_a_source():
-    for name in protocols.available():
-        p = protocols.load_paper(name)
+    from replications import PAPERS
+
+    files = sorted(p.stem for p in protocols.PROTOCOL_DIR.glob("*.toml") if not p.stem.endswith("_expected"))
+    assert files == sorted(PAPERS)  # every protocol file is a paper's, every paper has one
+    for name in files:
+        p = PAPERS[name].protocol()
         assert p.tiers and p.arms and p.tasks
         for c in p.checks:
             assert c.expected.source.strip(), c.id

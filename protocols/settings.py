@@ -1,0 +1,103 @@
+"""The protocol's ``run`` table, typed: what the loop and the trainers read besides env and agent.
+
+The resolved table stays plain data in the manifest (it is what ``settings_hash`` hashes, so a
+run recorded before this type existed resumes and reports as it did); :meth:`RunSettings.of`
+reads it into the frozen dataclass below, and ``protocols.load`` refuses a key that is not one
+of its fields, naming the file and the key, as it does for the other tables.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+
+class RunSettingsError(ValueError):
+    """A ``run`` table holds an unknown key or a value of the wrong type."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Every key a protocol's ``run`` table may set, with its one default."""
+
+    eval_every_frames: int = 10_000
+    """Env steps between evaluations (the first is at 0, the last at the budget)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation."""
+    checkpoint_every_frames: int = 100_000
+    """Env steps between checkpoints (taken at the next episode boundary)."""
+    train_log_every_frames: int = 2_000
+    """Env steps between train.csv rows."""
+    seed_frames: int = 0
+    """Env steps before the first gradient update (a parallel collector's warm-up)."""
+    random_steps: int = 0
+    """Env steps of uniform random actions at the start of training."""
+    discount: float = 0.99
+    """The return's discount factor."""
+    n_step: int = 1
+    """Steps of the bootstrapped return stored in the replay."""
+    replay_size: int = 1_000_000
+    """Transitions the replay keeps (never more than the budget can fill)."""
+    replay_short_tails: bool = False
+    """:class:`agents.replay.ReplayConfig` ``short_tails`` (False: the official sampling)."""
+    num_collectors: int = 3
+    """Parallel collector processes (DroQ's driving tasks)."""
+    utd_schedule: tuple[tuple[int, int], ...] | None = None
+    """``[[env_steps, utd], ...]``: the update-to-data ratio from each env step on; None keeps
+    the agent's fixed ``utd``."""
+    eval_random_baseline: bool = True
+    """Lidar: also evaluate random rays under the same mapper."""
+    eval_roc: bool = True
+    """Lidar: log the reconstruction's ROC figures at each evaluation."""
+
+    @classmethod
+    def keys(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def of(cls, settings: dict[str, Any]) -> "RunSettings":
+        """The typed run table of a run's resolved settings (``{"env": ..., "agent": ..., "run": ...}``)."""
+        return cls.from_table(settings["run"])
+
+    @classmethod
+    def from_table(cls, table: dict[str, Any]) -> "RunSettings":
+        unknown = sorted(set(table) - set(cls.keys()))
+        if unknown:
+            raise RunSettingsError(f"unknown run setting {unknown[0]!r} (known: {', '.join(cls.keys())})")
+        values = {}
+        for f in dataclasses.fields(cls):
+            if f.name in table:
+                values[f.name] = _typed(f.name, table[f.name], f.default)
+        return cls(**values)
+
+    def replay_transitions(self, budget_transitions: int) -> int:
+        """Transitions the replay can ever hold: ``replay_size``, or fewer when the budget is shorter."""
+        return min(int(self.replay_size), int(budget_transitions))
+
+    def replay_capacity(self, budget_transitions: int, shortest_episode: int) -> int:
+        """Ring slots for :meth:`replay_transitions`: one more per episode (its first observation)
+        and two spare; ``shortest_episode`` (transitions) bounds how many episodes there can be."""
+        transitions = self.replay_transitions(budget_transitions)
+        return transitions + -(-transitions // max(1, int(shortest_episode))) + 2
+
+
+def _typed(name: str, value: Any, default: Any) -> Any:
+    if name == "utd_schedule":
+        if value is None:
+            return None
+        if not isinstance(value, (list, tuple)) or not all(isinstance(x, (list, tuple)) and len(x) == 2 for x in value):
+            raise RunSettingsError(f"{name}: expected [[env_steps, utd], ...], got {value!r}")
+        return tuple((int(a), int(b)) for a, b in value)
+    kind = type(default)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise RunSettingsError(f"{name}: expected a boolean, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RunSettingsError(f"{name}: expected a number, got {value!r}")
+    if kind is int:
+        if value != int(value):
+            raise RunSettingsError(f"{name}: expected a whole number, got {value!r}")
+        return int(value)
+    return float(value)

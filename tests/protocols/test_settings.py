@@ -1,0 +1,112 @@
+"""The typed run table: one default per field, unknown keys refused on load, and the move to it
+changed no run (every resolved run's settings hash and plan figures are those recorded at 2bba28b,
+before the type existed, so runs recorded then resume and report as they did)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+import protocols
+from protocols import ProtocolError
+from protocols.settings import RunSettings, RunSettingsError
+from replications import PAPERS
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def test_every_field_has_one_default_and_a_docstring():
+    src = Path(protocols.settings.__file__).read_text()
+    for f in dataclasses.fields(RunSettings):
+        assert f.default is not dataclasses.MISSING, f.name
+        assert f'    {f.name}: ' in src and '"""' in src.split(f"    {f.name}: ", 1)[1].splitlines()[1], f.name
+
+
+def test_resolved_settings_hashes_are_those_recorded_before_the_move():
+    recorded = json.loads((DATA / "settings_hashes.json").read_text())
+    now = {}
+    for name, paper in PAPERS.items():
+        proto = paper.protocol()
+        for tier in proto.tiers:
+            for arm in proto.arms:
+                for task in proto.tasks:
+                    s = proto.resolve(tier, arm, task).as_dict()
+                    now[f"{name}/{tier}/{arm}/{task}"] = protocols.settings_hash({"settings": s})
+                    s2 = protocols.Settings(**s).merged(paper.learning_disabled).as_dict()
+                    if s2["run"].get("seed_frames") == "budget":
+                        s2["run"]["seed_frames"] = 123456
+                    now[f"{name}/{tier}/{arm}/{task}/lr0@123456"] = protocols.settings_hash(
+                        {"settings": s2, "control": "lr0"})
+    assert now == recorded
+
+
+def test_plan_figures_are_those_recorded_before_the_move(tmp_path):
+    from harness import sweep
+
+    recorded = json.loads((DATA / "plan_figures.json").read_text())
+    now = {}
+    for name, paper in PAPERS.items():
+        for tier in paper.protocol().tiers:
+            _, runs = sweep.plan(paper, tier, str(tmp_path), seeds=(0,))
+            now.update({r.spec.key: [r.updates, r.replay_bytes, r.agent_steps, r.action_repeat] for r in runs})
+    assert now == recorded
+
+
+def test_every_resolved_run_table_is_typed():
+    for paper in PAPERS.values():
+        proto = paper.protocol()
+        for tier in proto.tiers:
+            for arm in proto.arms:
+                for task in proto.tasks:
+                    run = RunSettings.of(proto.resolve(tier, arm, task).as_dict())
+                    assert run.eval_every_frames > 0 and run.eval_episodes >= 1
+
+
+@pytest.mark.parametrize("table,message", [
+    ({"eval_every_frame": 5}, "unknown run setting 'eval_every_frame'"),
+    ({"eval_episodes": 2.5}, "eval_episodes: expected a whole number"),
+    ({"replay_short_tails": 1}, "replay_short_tails: expected a boolean"),
+    ({"utd_schedule": [[0, 20, 3]]}, "utd_schedule: expected [[env_steps, utd], ...]"),
+])
+def test_bad_run_tables_are_refused(table, message):
+    with pytest.raises(RunSettingsError) as e:
+        RunSettings.from_table(table)
+    assert message in str(e.value)
+
+
+def test_replay_capacity_is_transitions_plus_one_slot_per_episode():
+    run = RunSettings(replay_size=1000)
+    assert run.replay_transitions(400) == 400 and run.replay_transitions(5000) == 1000
+    assert run.replay_capacity(5000, shortest_episode=1) == 2 * 1000 + 2
+    assert run.replay_capacity(5000, shortest_episode=500) == 1000 + 2 + 2
+
+
+@pytest.mark.parametrize("where,edit", [
+    ("settings.run", lambda s: s.replace("[settings.run]\n", "[settings.run]\neval_every_frame = 5\n", 1)),
+    ("tiers.ci.run", lambda s: s.replace("run = { seed_frames = 4000, ", "run = { eval_every_frame = 5, seed_frames = 4000, ", 1)),
+    ("tasks.cartpole_balance.run", lambda s: s + "\n[tasks.cartpole_balance.run]\neval_every_frame = 5\n"),
+])
+def test_a_run_table_typo_is_refused_on_load_naming_file_and_key(tmp_path, where, edit):
+    src = edit((Path(protocols.PROTOCOL_DIR) / "drqv2.toml").read_text())
+    path = tmp_path / "drqv2.toml"
+    path.write_text(src)
+    with pytest.raises(ProtocolError) as e:
+        protocols.load(path)
+    assert str(e.value).startswith(f"drqv2.toml: {where}.eval_every_frame: unknown run setting")
+    assert "\n" not in str(e.value)
+
+
+def test_the_cli_exits_2_with_one_line_on_a_run_table_typo(tmp_path, monkeypatch, capsys):
+    from replicate import cli
+
+    shutil.copytree(protocols.PROTOCOL_DIR, tmp_path / "protocols", ignore=shutil.ignore_patterns("*.py", "__pycache__"))
+    path = tmp_path / "protocols" / "drqv2.toml"
+    path.write_text(path.read_text().replace("eval_every_frames", "eval_every_frame", 1))
+    monkeypatch.setattr(protocols, "PROTOCOL_DIR", tmp_path / "protocols")
+    assert cli.main(["drqv2", "--tier", "ci", "--dry-run", "--out", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "drqv2.toml: " in err and "eval_every_frame: unknown run setting" in err
