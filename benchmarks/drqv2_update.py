@@ -111,19 +111,18 @@ def time_encoder(replay: Replay, repeats: int) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def loop_frames_per_hour(device: str, agent_steps: int = 200) -> dict:
-    """The whole training loop on cartpole_balance at 84x84, timed after a short seed phase."""
-    import protocols
-    from replications import drqv2
+def loop_frames_per_hour(paper, device: str, agent_steps: int = 200) -> dict:
+    """The whole training loop on cartpole_balance at 84x84, timed after a short seed phase
+    (``paper``: the DrQ-v2 :class:`harness.paper.Paper`)."""
     from harness.runner import RunSpec
 
-    proto = protocols.load_paper("drqv2")
+    proto = paper.protocol()
     seed_steps = 100
     s = proto.resolve("paper", "drqv2", "cartpole_balance").merged(
         {"run": {"seed_frames": 2 * seed_steps}, "agent": {"num_expl_steps": 0},
          "env": {"shadow_size": 1024}}).as_dict()
     spec = RunSpec("drqv2", "paper", "drqv2", "cartpole_balance", 0, 100_000, s, "", "", "/tmp/unused", device)
-    trainer = drqv2.build_trainer(spec)
+    trainer = paper.build_trainer(spec)
     for _ in range(seed_steps + 2):
         trainer.step()
     t = time.perf_counter()
@@ -137,7 +136,7 @@ def loop_frames_per_hour(device: str, agent_steps: int = 200) -> dict:
             "note": "env + render (shadow_size 1024) + act + an update every 2 agent steps at batch 256"}
 
 
-def run(device: str = "cpu", rounds: int = 3, repeats: int = 2) -> dict:
+def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2) -> dict:
     torch.manual_seed(0)
     replay = _replay(3000, 84, 1, device)
     out = {"device": device, "threads": torch.get_num_threads(), "batch": 256, "frames": "84x84x9",
@@ -146,5 +145,6 @@ def run(device: str = "cpu", rounds: int = 3, repeats: int = 2) -> dict:
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
     out["fp32_encoder_only_s_per_update"] = round(time_encoder(replay, repeats), 4)
-    out["loop"] = loop_frames_per_hour(device)
+    if papers and "drqv2" in papers:
+        out["loop"] = loop_frames_per_hour(papers["drqv2"], device)
     return out

@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-import protocols
 from reports import calibration as K
 from reports import checks as C
 from reports import stats
@@ -64,13 +63,13 @@ def _row(rows: list, rule: str, model: str, seeds, metric: str, value: float, go
                  "value": round(float(value), 3), "goal": goal})
 
 
-def _tier_power(rng: np.random.Generator) -> list[dict]:
+def _tier_power(rng: np.random.Generator, papers) -> list[dict]:
     """Per paper and tier: P(replicated) at the tier's seed count for every check a model exists
     for (the paper's seeds resampled, else N(value, published spread); ci gates: N(measured mean,
     measured spread)); the median over those checks, and how many reach 80%."""
     out = []
-    for paper in protocols.available():
-        proto = protocols.load_paper(paper)
+    for paper in sorted(papers):
+        proto = papers[paper].protocol()
         for tier_name, tier in proto.tiers.items():
             n = len(tier.seeds)
             powers = []
@@ -89,7 +88,8 @@ def _tier_power(rng: np.random.Generator) -> list[dict]:
     return out
 
 
-def run() -> dict:
+def run(papers) -> dict:
+    """Every rule's coverage and error rates; ``papers`` (``replications.PAPERS``) for the tiers' power."""
     t0 = time.time()
     rng = np.random.default_rng(20261216)
     rows: list[dict] = []
@@ -159,7 +159,7 @@ def run() -> dict:
         _row(rows, "regression: bootstrap intervals apart (before)", f"{tasks} rows, no true change", n,
              "false regression a night", _old_regression(rng, tasks, n, CHECK_REPS // 4), "<= 0.05")
     return {"benchmark": "verdicts", "seed": 20261216, "reps": {"interval": REPS, "verdict": CHECK_REPS,
-            "power": POWER_REPS}, "rows": rows, "tier_power": _tier_power(rng),
+            "power": POWER_REPS}, "rows": rows, "tier_power": _tier_power(rng, papers),
             "seconds": round(time.time() - t0, 1)}
 
 

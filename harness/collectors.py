@@ -40,6 +40,7 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 
 from harness.seeding import seed_stream
+from harness.trainer import Trainer
 
 # torch, the replay and the off-policy helpers are imported where the learner uses them: a
 # spawned collector imports this module, and should load only what its env and policy need.
@@ -386,7 +387,7 @@ class CollectorConfig:
         return self
 
 
-class ParallelCollectorTrainer:
+class ParallelCollectorTrainer(Trainer):
     """The Trainer (replications/trainer.py) for parallel collection: a learner agent, a sharded
     replay and ``a`` collector processes. ``make_env(seed)`` and ``make_policy(collector_id)``
     must be picklable (module-level functions or functools.partial of them): they run in the

@@ -23,7 +23,7 @@ from envs.lidar.drives import Drive, SceneConfig, cached_drive
 from envs.lidar.env import LidarEnv
 from envs.lidar.geometry import SPECS, CutoutTracer
 from envs.lidar.metrics import roc_summary
-from harness.trainer import Diverged
+from harness.trainer import Diverged, Trainer
 
 TRAIN_DRIVE_SEED0 = 1000  # train drive i is generated from seed 1000 + i: a fixed data set, like KITTI
 VALIDATION_SEED = 9  # the stand-in for KITTI drive 0009
@@ -105,7 +105,7 @@ def build_drives(cfg: LidarTrainerConfig) -> tuple[list[Drive], Drive]:
     return train, val
 
 
-class LidarTrainer:
+class LidarTrainer(Trainer):
     """Implements harness.trainer.Trainer for the lidar thesis."""
 
     action_repeat = 1

@@ -15,14 +15,15 @@ import numpy as np
 import torch
 
 from agents.replay import Replay, ReplayConfig
+from protocols.settings import RunSettings
 from harness.seeding import seed_stream
-from harness.trainer import Diverged
+from harness.trainer import Diverged, Trainer
 
 Q_EXPLODED = 1e6
 
 
-class OffPolicyTrainer:
-    def __init__(self, make_env: Callable[[int], object], agent, replay_cfg: ReplayConfig, run: dict,
+class OffPolicyTrainer(Trainer):
+    def __init__(self, make_env: Callable[[int], object], agent, replay_cfg: ReplayConfig, run: RunSettings,
                  seed: int, replay_device: str = "cpu") -> None:
         self.make_env = make_env
         self.seed = seed
@@ -32,10 +33,10 @@ class OffPolicyTrainer:
         self.action_repeat = int(getattr(self.env, "action_repeat", 1))
         self.replay = Replay(replay_cfg, seed_stream(seed, "replay"), replay_device)
         self.stored_channels = replay_cfg.obs_shape[0]
-        self.seed_frames = int(run.get("seed_frames", 0))
-        self.random_steps = int(run.get("random_steps", 0))
-        self.eval_episodes = int(run.get("eval_episodes", 10))
-        self.discount = float(run.get("discount", 0.99))
+        self.seed_frames = run.seed_frames
+        self.random_steps = run.random_steps
+        self.eval_episodes = run.eval_episodes
+        self.discount = run.discount
         self.action_rng = np.random.default_rng(seed_stream(seed, "random_actions"))
         self.env_steps = self.agent_steps = self.updates = 0
         self.episodes = self.evaluations = 0
@@ -66,7 +67,7 @@ class OffPolicyTrainer:
         metrics: dict[str, float] = {}
         if self.env_steps >= self.seed_frames:
             metrics = self.agent.update(self.replay, self.agent_steps)
-            self.updates = int(getattr(self.agent, "updates", self.updates))
+            self.updates = int(self.agent.updates)
             check_finite(metrics)
         t2 = time.perf_counter()
         obs, reward, terminated, truncated, _ = self.env.step(action)
@@ -99,7 +100,7 @@ class OffPolicyTrainer:
             while not done:
                 action = self.agent.act(obs, self.agent_steps, eval_mode=True)
                 next_obs, reward, terminated, truncated, _ = self._eval_env.step(action)
-                if ep == 0 and hasattr(self.agent, "q_estimate"):
+                if ep == 0 and self.agent.estimates_q:
                     trace.append((obs, action, float(reward)))
                 total += float(reward)
                 done = terminated or truncated

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
+from harness.backends import Job, Resources, run_jobs
+from harness.paper import Paper
+from harness.runner import RunError, RunSpec, agent_steps_for, execute
+from harness.trainer import Trainer
 from protocols import parse_budget  # noqa: F401  (the CLI's and tests' name for it)
-from replications import registry
-from harness.runner import RunError, RunSpec, agent_steps_for
 
 def format_steps(n: int) -> str:
     for unit, size in (("M", 1_000_000), ("k", 1_000)):
@@ -29,41 +33,44 @@ class PlannedRun:
     replay_bytes: int
 
 
-def plan(paper: str, tier: str, out: str, budget: int | None = None, arms: list[str] | None = None,
+def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: list[str] | None = None,
          tasks: list[str] | None = None, seeds: tuple[int, ...] | None = None,
          device: str = "cpu") -> tuple[protocols.Protocol, list[PlannedRun]]:
-    if paper not in registry.PAPERS:
-        raise RunError(f"unknown paper {paper!r} (known: {', '.join(sorted(registry.PAPERS))})")
-    proto = protocols.load_paper(paper)
-    if tier not in proto.tiers:
-        raise RunError(f"{paper} has no tier {tier!r} (tiers: {', '.join(proto.tiers)})")
+    """Every run of ``paper``'s ``tier`` (or the arms, tasks and seeds asked for), resolved and
+    sized; RunError names the first bad name or a run its paper refuses."""
+    proto = paper.protocol()
+    _check_names(proto, tier, arms, tasks)
     t = proto.tiers[tier]
-    for a in arms or []:
-        if a not in proto.arms:
-            raise RunError(f"unknown arm {a!r} for {paper} (arms: {', '.join(proto.arms)})")
-    for x in tasks or []:
-        if x not in proto.tasks:
-            raise RunError(f"unknown task {x!r} for {paper} (tasks: {', '.join(proto.tasks)})")
-    mod = registry.module(paper)
     runs = []
     for arm in arms or t.arms:
         for task in tasks or t.tasks:
             settings = proto.resolve(tier, arm, task).as_dict()
             b = budget if budget is not None else proto.budget(tier, task)
             for seed in seeds if seeds is not None else t.seeds:
-                run_dir = Path(out) / paper / tier / arm / task / f"seed_{seed}"
-                spec = RunSpec(paper=paper, tier=tier, arm=arm, task=task, seed=int(seed), budget=int(b),
+                run_dir = Path(out) / paper.name / tier / arm / task / f"seed_{seed}"
+                spec = RunSpec(paper=paper.name, tier=tier, arm=arm, task=task, seed=int(seed), budget=int(b),
                                settings=settings, settings_hash=protocols.settings_hash({"settings": settings}),
                                protocol_sha=proto.sha256, run_dir=str(run_dir.resolve()), device=device,
                                learner=proto.arms[arm].learner)
                 ar = int(settings["env"].get("action_repeat", 1))
                 steps = agent_steps_for(spec.budget, ar)
                 try:
-                    figures = mod.plan_figures(spec)
+                    figures = paper.plan_figures(spec)
                 except ValueError as e:
                     raise RunError(f"{spec.key}: {e}") from None
                 runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"]))
     return proto, runs
+
+
+def _check_names(proto: protocols.Protocol, tier: str, arms: list[str] | None, tasks: list[str] | None) -> None:
+    if tier not in proto.tiers:
+        raise RunError(f"{proto.name} has no tier {tier!r} (tiers: {', '.join(proto.tiers)})")
+    for a in arms or []:
+        if a not in proto.arms:
+            raise RunError(f"unknown arm {a!r} for {proto.name} (arms: {', '.join(proto.arms)})")
+    for x in tasks or []:
+        if x not in proto.tasks:
+            raise RunError(f"unknown task {x!r} for {proto.name} (tasks: {', '.join(proto.tasks)})")
 
 
 def available_memory(device: str) -> tuple[int, str]:
@@ -112,36 +119,34 @@ def print_plan(proto, runs: list[PlannedRun], file=None) -> None:
               f"{r.replay_bytes / 2**20:.0f} MiB", file=file)
 
 
-def execute_one(job) -> str:
-    """Module-level so every backend can pickle it: run one backends.Job carrying a RunSpec."""
-    from harness.runner import execute
-
+def execute_one(build_trainer: Callable[[RunSpec], Trainer], job: Job) -> str:
+    """Run one backends.Job carrying a RunSpec. Module-level, and bound to a module-level
+    ``build_trainer`` with functools.partial, so every backend can pickle it."""
     spec = RunSpec(**job.payload["spec"])
-    return execute(spec, registry.build_trainer, quiet=job.payload.get("quiet", False))
+    return execute(spec, build_trainer, quiet=job.payload.get("quiet", False))
 
 
 def default_workers() -> int:
     return 1 if (os.cpu_count() or 1) <= 2 else 2
 
 
-def resources(r: PlannedRun):
+def resources(r: PlannedRun) -> Resources:
     """What a scheduler must reserve for one run: its replay plus room for nets and env,
     a GPU when it trains on one, and a wall-time limit (a preempted run resumes anyway)."""
-    from harness.backends import Resources
-
     gpu = r.spec.device.startswith("cuda")
     return Resources(gpus=1.0 if gpu else 0.0, cpus=4 if gpu else 2,
                      mem_gb=round(r.replay_bytes / 2**30 * 1.25 + 4, 1), time_min=24 * 60)
 
 
-def run(runs: list[PlannedRun], backend: str = "local", workers: int = 1, quiet: bool = False,
-        options=None, fn=None) -> dict[str, str]:
+def run(runs: list[PlannedRun], build_trainer: Callable[[RunSpec], Trainer] | None = None, backend: str = "local",
+        workers: int = 1, quiet: bool = False, options=None, fn=None) -> dict[str, str]:
     """Execute the planned runs on a backend; returns key -> status (ok, diverged, failed).
-    ``fn``: a module-level function of one Job in place of ``execute_one`` (the lr=0 control's)."""
-    from dataclasses import asdict
-
-    from harness.backends import Job, run_jobs
-
+    Each run's trainer comes from ``build_trainer`` (a paper's, module-level); ``fn``: a
+    module-level function of one Job in its place (the lr=0 control's)."""
+    if fn is None:
+        if build_trainer is None:
+            raise ValueError("sweep.run needs build_trainer or fn")
+        fn = functools.partial(execute_one, build_trainer)
     jobs = [Job(key=r.spec.key, run_dir=r.spec.run_dir,
                 payload={"spec": asdict(r.spec), "quiet": quiet or workers > 1}, resources=resources(r))
             for r in runs]
@@ -152,4 +157,4 @@ def run(runs: list[PlannedRun], backend: str = "local", workers: int = 1, quiet:
         if not quiet:
             print(f"[{done[0]}/{len(jobs)}] {job.key}: {status}", file=sys.stderr, flush=True)
 
-    return run_jobs(jobs, fn or execute_one, backend=backend, workers=workers, options=options, on_done=on_done)
+    return run_jobs(jobs, fn, backend=backend, workers=workers, options=options, on_done=on_done)

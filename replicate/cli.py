@@ -13,7 +13,7 @@ from harness.malloc import keep_freed_memory
 from harness.runner import Interrupted
 from replicate import doctor, nightly, paper_sweep
 from replicate.usage import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Parser, UsageError, resolve_device
-from replications.registry import PAPERS
+from replications import PAPERS
 from reports import history
 from reports import report as rep
 
@@ -44,7 +44,7 @@ def cmd_report(argv: list[str]) -> int:
 
 def cmd_list(argv: list[str]) -> int:
     for paper in sorted(PAPERS):
-        proto = protocols.load_paper(paper)
+        proto = PAPERS[paper].protocol()
         print(f"{paper}: {proto.title}")
         print(f"  arms:  {', '.join(proto.arms)}")
         for t in proto.tiers.values():
@@ -61,7 +61,7 @@ def cmd_bench(argv: list[str]) -> int:
     a = p.parse_args(argv)
     if a.name not in BENCHMARKS:
         raise UsageError(f"unknown benchmark {a.name!r} (known: {', '.join(sorted(BENCHMARKS))})")
-    print(json.dumps(run_benchmark(a.name, device=resolve_device(a.device)), indent=2))
+    print(json.dumps(run_benchmark(a.name, device=resolve_device(a.device), papers=PAPERS), indent=2))
     return EXIT_OK
 
 

@@ -24,17 +24,18 @@ from dataclasses import replace
 from pathlib import Path
 
 import protocols
+from protocols.settings import RunSettings
 from harness import runner, sweep
-from replications import registry
+from replications import PAPERS, build_trainer
 from harness.offpolicy import OffPolicyTrainer
 from reports import report as rep
 
 
 def control_runs(paper: str, out: str) -> list[sweep.PlannedRun]:
     """The ci tier's runs of the arms its required gates read, with learning disabled."""
-    proto, runs = sweep.plan(paper, "ci", out)
+    proto, runs = sweep.plan(PAPERS[paper], "ci", out)
     gated = {a for c in proto.checks if c.required and "ci" in c.tiers for a in (c.arm, c.other_arm) if a}
-    delta = registry.module(paper).LEARNING_DISABLED
+    delta = PAPERS[paper].learning_disabled
     planned = []
     for r in runs:
         if r.spec.arm not in gated:
@@ -76,12 +77,12 @@ def evaluate_untouched(spec, quiet: bool = True) -> str:
     run_dir.mkdir(parents=True, exist_ok=True)
     for name in ("eval.csv", "train.csv", "done.json"):
         (run_dir / name).unlink(missing_ok=True)
-    trainer = registry.build_trainer(spec)
+    trainer = build_trainer(spec)
     ar = trainer.action_repeat
     runner.write_manifest(spec, run_dir, ar)
     log = runner.CsvLog(run_dir / "eval.csv", runner.EVAL_COLUMNS)
     t0 = time.time()
-    frames = evaluation_frames(spec.budget, int(spec.settings["run"].get("eval_every_frames", 10_000)), ar)
+    frames = evaluation_frames(spec.budget, RunSettings.of(spec.settings).eval_every_frames, ar)
     for i, f in enumerate(frames):
         trainer.env_steps, trainer.agent_steps, trainer.evaluations = f, f // ar, i
         log.write({"env_steps": f, "agent_steps": f // ar, "updates": 0, **trainer.evaluate(),
@@ -104,9 +105,9 @@ def evaluate_one(job) -> str:
 
 def _runs_evaluations_only(spec) -> bool:
     """Whether a control run may skip collection: an off-policy trainer that never updates."""
-    if int(spec.settings["run"].get("seed_frames", 0)) < spec.budget:
+    if RunSettings.of(spec.settings).seed_frames < spec.budget:
         return False
-    trainer = registry.build_trainer(spec)
+    trainer = build_trainer(spec)
     try:
         return isinstance(trainer, OffPolicyTrainer)
     finally:
@@ -117,14 +118,14 @@ def run_control(paper: str, out: str, workers: int = 1) -> Path:
     """Run the control's runs (evaluations only where that is exact) and write its report."""
     runs = control_runs(paper, out)
     fast = bool(runs) and _runs_evaluations_only(runs[0].spec)
-    sweep.run(runs, "local", workers, quiet=True, fn=evaluate_one if fast else None)
+    sweep.run(runs, build_trainer, "local", workers, quiet=True, fn=evaluate_one if fast else None)
     tier_dir = Path(out) / paper / "ci"
     rep.write(tier_dir)
     return tier_dir
 
 
 def has_required_gate(paper: str) -> bool:
-    return any(c.required and "ci" in c.tiers for c in protocols.load_paper(paper).checks)
+    return any(c.required and "ci" in c.tiers for c in PAPERS[paper].protocol().checks)
 
 
 def gates_pass(tier_dir: Path) -> int:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from replicate import paper_sweep
 from replicate.usage import Parser, UsageError
-from replications.registry import PAPERS
+from replications import PAPERS
 from reports.history import append_history, compare, keyed, last_good_night, print_comparison, read_history
 
 

@@ -11,7 +11,7 @@ from harness import sweep
 from harness.backends import BackendOptions
 from harness.runner import RunError, prepare
 from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
-from replications.registry import PAPERS
+from replications import PAPERS
 from reports import report as rep
 
 
@@ -59,7 +59,7 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         except OSError as e:
             raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
     try:
-        proto, runs = sweep.plan(paper, a.tier, a.out, budget, a.arms, a.tasks, seeds, device)
+        proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device)
         sweep.print_plan(proto, runs, file=sys.stdout if a.dry_run else sys.stderr)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:
@@ -76,7 +76,7 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
                        {r.spec.seed for r in runs}, max(r.spec.budget for r in runs))
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
-    statuses = sweep.run(runs, a.backend, workers, quiet=a.quiet, options=options)
+    statuses = sweep.run(runs, PAPERS[paper].build_trainer, a.backend, workers, quiet=a.quiet, options=options)
     code = EXIT_OK if all(s in ("ok", "skipped") for s in statuses.values()) else EXIT_FAILED
 
     report = rep.write(tier_dir)

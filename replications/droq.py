@@ -26,12 +26,16 @@ import numpy as np
 import torch
 
 from agents.replay import ReplayConfig, replay_bytes
+from agents.networks import count_parameters
 from agents.sac import Actor, SACAgent, SACConfig
 from harness.collectors import CollectorConfig, ParallelCollectorTrainer, utd_at, validate_schedule
 from harness.configs import config_from
+from envs import probe
 from harness.offpolicy import OffPolicyTrainer
+from harness.paper import Paper
 from harness.runner import RunSpec
 from harness.seeding import seed_stream
+from protocols.settings import RunSettings
 
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
 """The ci control (replications/control.py): lr 0, and no gradient steps, which could not move
@@ -51,10 +55,10 @@ def suite(spec: RunSpec) -> str:
 
 def utd_schedule(spec: RunSpec) -> tuple[tuple[int, int], ...]:
     """The run's UTD schedule: ``run.utd_schedule`` when given, else the agent's fixed ``utd``."""
-    sched = spec.settings["run"].get("utd_schedule")
+    sched = RunSettings.of(spec.settings).utd_schedule
     if sched is None:
         return ((0, int(spec.settings["agent"].get("utd", 1))),)
-    return validate_schedule([tuple(x) for x in sched])
+    return validate_schedule(list(sched))
 
 
 def agent_config(spec: RunSpec) -> SACConfig:
@@ -108,10 +112,6 @@ class ScheduledUTD:
         return getattr(self.agent, name)
 
 
-def _count(module: torch.nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters())
-
-
 def cost_figures(trainer, agent: SACAgent) -> dict[str, Any]:
     """Where a run's time and memory went: the runner merges this into done.json."""
     c = dict(trainer.cost)
@@ -122,8 +122,8 @@ def cost_figures(trainer, agent: SACAgent) -> dict[str, Any]:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * (1 if sys.platform == "darwin" else 1024)
     return {
         "cost": c,
-        "parameters": {"actor": _count(agent.actor), "critic": _count(agent.critic), "temperature": 1,
-                       "total": _count(agent.actor) + _count(agent.critic) + 1},
+        "parameters": {"actor": count_parameters(agent.actor), "critic": count_parameters(agent.critic),
+                       "temperature": 1, "total": count_parameters(agent.actor, agent.critic) + 1},
         "peak_rss_bytes": int(rss),
     }
 
@@ -137,9 +137,9 @@ class DroQTrainer(OffPolicyTrainer):
 
 def replay_config(spec: RunSpec, obs_dim: int, action_dim: int) -> ReplayConfig:
     """Slots = transitions + one per episode; MuJoCo episodes last at least ~10 steps."""
-    transitions = min(int(spec.settings["run"]["replay_size"]), spec.budget)
-    return ReplayConfig(capacity=transitions + transitions // 10 + 2, obs_shape=(obs_dim,), action_dim=action_dim,
-                        discount=float(spec.settings["run"].get("discount", 0.99)))
+    run = RunSettings.of(spec.settings)
+    return ReplayConfig(capacity=run.replay_capacity(spec.budget, shortest_episode=10), obs_shape=(obs_dim,),
+                        action_dim=action_dim, discount=run.discount)
 
 
 # ----------------------------------------------------------------------------- driving side
@@ -173,11 +173,10 @@ def actor_state(agent: SACAgent) -> dict:
 
 
 def collector_config(spec: RunSpec) -> CollectorConfig:
-    run = spec.settings["run"]
+    run = RunSettings.of(spec.settings)
     return CollectorConfig(
-        num_collectors=int(run.get("num_collectors", 3)), utd_schedule=utd_schedule(spec),
-        warmup_steps=int(run.get("seed_frames", 1000)), replay_capacity=int(run["replay_size"]),
-        eval_episodes=int(run.get("eval_episodes", 3)), discount=float(run.get("discount", 0.99)),
+        num_collectors=run.num_collectors, utd_schedule=utd_schedule(spec), warmup_steps=run.seed_frames,
+        replay_capacity=run.replay_size, eval_episodes=run.eval_episodes, discount=run.discount,
     ).validate()
 
 
@@ -216,11 +215,9 @@ def _probe_carla(spec: RunSpec) -> None:
 def build_trainer(spec: RunSpec):
     make_env = make_env_fn(spec)
     cfg = agent_config(spec)
-    probe = make_env(0)
-    obs_dim, action_dim = int(np.prod(probe.observation_space.shape)), int(np.prod(probe.action_space.shape))
-    ar = int(getattr(probe, "action_repeat", 1))
-    bounds = getattr(probe, "action_bounds", None)  # MuJoCo's; the driving envs' own actions are [-1, 1]
-    probe.close()
+    dims = probe(make_env)
+    obs_dim, action_dim, ar = dims.obs_dim, dims.action_dim, dims.action_repeat
+    bounds = dims.action_bounds  # MuJoCo's; the driving envs' own actions are [-1, 1]
     agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
     if suite(spec) == "driving":
@@ -229,18 +226,18 @@ def build_trainer(spec: RunSpec):
         return DroQCollectorTrainer(agent, make_env, policy, collector_config(spec), spec.seed,
                                     policy_state=actor_state, replay_device=replay_device)
     learner = agent
-    if spec.settings["run"].get("utd_schedule") is not None:
+    if RunSettings.of(spec.settings).utd_schedule is not None:
         learner = ScheduledUTD(agent, utd_schedule(spec), ar)
-    return DroQTrainer(make_env, learner, replay_config(spec, obs_dim, action_dim), spec.settings["run"],
+    return DroQTrainer(make_env, learner, replay_config(spec, obs_dim, action_dim), RunSettings.of(spec.settings),
                        spec.seed, replay_device)
 
 
 def planned_updates(spec: RunSpec) -> int:
     """Critic updates a run will take: the schedule summed over the steps that update."""
-    run, sched = spec.settings["run"], utd_schedule(spec)
-    start = int(run.get("seed_frames", 0))
+    run, sched = RunSettings.of(spec.settings), utd_schedule(spec)
+    start = run.seed_frames
     if suite(spec) == "driving":
-        a = int(run.get("num_collectors", 3))
+        a = run.num_collectors
         rounds = range(a, spec.budget + a, a)  # env steps after each round
         return sum(utd_at(s, sched) for s in rounds if s >= start)
     # The off-policy trainer updates before each env step once env_steps >= seed_frames.
@@ -256,10 +253,8 @@ def planned_updates(spec: RunSpec) -> int:
 def _mujoco_dims(env_id: str, full_observation: bool) -> tuple[int, int]:
     from envs.mujoco import make_mujoco
 
-    env = make_mujoco(env_id, 0, full_observation=full_observation)
-    dims = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-    env.close()
-    return dims
+    dims = probe(lambda seed: make_mujoco(env_id, seed, full_observation=full_observation))
+    return dims.obs_dim, dims.action_dim
 
 
 def plan_figures(spec: RunSpec) -> dict:
@@ -269,10 +264,13 @@ def plan_figures(spec: RunSpec) -> dict:
         _probe_carla(spec)
     agent_config(spec)
     if suite(spec) == "driving":
-        rb = replay_bytes(ReplayConfig(capacity=int(spec.settings["run"]["replay_size"]), obs_shape=(24,),
+        rb = replay_bytes(ReplayConfig(capacity=RunSettings.of(spec.settings).replay_size, obs_shape=(24,),
                                        action_dim=2))  # the lane observation: 24 floats
     else:
         env = spec.settings["env"]
         obs_dim, action_dim = _mujoco_dims(env["id"], bool(env.get("full_observation", False)))
         rb = replay_bytes(replay_config(spec, obs_dim, action_dim))
     return {"updates": planned_updates(spec), "replay_bytes": rb}
+
+
+PAPER = Paper("droq", build_trainer, plan_figures, LEARNING_DISABLED)

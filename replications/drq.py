@@ -2,16 +2,17 @@
 
 The same builder serves RAD (replications/rad.py) and DrQ-v2's "SAC instead of DDPG" ablation
 (the ``sac`` arm of protocols/drqv2.toml, dispatched from replications/drqv2.py): all three run
-:class:`agents.pixel_sac.PixelSACAgent` in the standard off-policy trainer.
+:class:`agents.pixel_sac.PixelSACAgent` in the shared pixel trainer (replications/pixel_dmc.py).
 """
 
 from __future__ import annotations
 
 from agents.pixel_sac import PixelSACAgent, PixelSACConfig
 from harness.configs import config_from
-from replications.drqv2 import dmc_plan_figures, dmc_trainer
 from harness.offpolicy import OffPolicyTrainer
+from harness.paper import Paper
 from harness.runner import RunSpec
+from replications.pixel_dmc import dmc_plan_figures, dmc_trainer
 
 DDPG_ONLY = frozenset({"num_expl_steps", "stddev_schedule", "stddev_clip"})
 """DrQ-v2 agent settings with no meaning for SAC; the drqv2 ``sac`` arm inherits and drops them."""
@@ -40,3 +41,5 @@ def plan_figures(spec: RunSpec) -> dict:
 # Learning disabled for replicate.lr0_control: lr 0 for the networks and the temperature, so no
 # gradient step can change the policy; the control skips them (seed phase = the whole budget).
 LEARNING_DISABLED = {"agent": {"lr": 0.0, "alpha_lr": 0.0}, "run": {"seed_frames": "budget"}}
+
+PAPER = Paper("drq", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=6000)

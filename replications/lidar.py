@@ -7,18 +7,18 @@ intervals) to the runner.
 
 from __future__ import annotations
 
-import dataclasses
-
 from envs.lidar.geometry import SPECS
 from harness.lidar_trainer import LidarTrainer, LidarTrainerConfig
+from harness.paper import Paper
 from harness.runner import RunSpec
+from protocols.settings import RunSettings
 
-TRAINER_KEYS = {f.name for f in dataclasses.fields(LidarTrainerConfig)}
 
 
 def trainer_config(spec: RunSpec) -> LidarTrainerConfig:
     s = spec.settings
-    cfg = {**s["env"], **s["agent"], **{k: v for k, v in s["run"].items() if k in TRAINER_KEYS}}
+    run = RunSettings.of(s)
+    cfg = {**s["env"], **s["agent"], "eval_random_baseline": run.eval_random_baseline, "eval_roc": run.eval_roc}
     cfg.setdefault("env", spec.task)
     return LidarTrainerConfig.from_dict({**cfg, "seed": spec.seed, "device": spec.device})
 
@@ -43,3 +43,5 @@ def plan_figures(spec: RunSpec) -> dict:
 # Learning disabled for replicate.lr0_control: the mapper never changes, so its reconstruction
 # stays at the untrained network's and the ci gate must fail.
 LEARNING_DISABLED = {"agent": {"mapper_lr": 0.0}}
+
+PAPER = Paper("lidar", build_trainer, plan_figures, LEARNING_DISABLED)

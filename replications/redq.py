@@ -14,8 +14,11 @@ from agents.replay import ReplayConfig, replay_bytes
 from agents.sac import SACAgent, SACConfig
 from envs.mujoco import make_mujoco
 from harness.configs import config_from
+from envs import probe
 from harness.offpolicy import OffPolicyTrainer
+from harness.paper import Paper
 from harness.runner import RunSpec
+from protocols.settings import RunSettings
 
 ENV_SETTINGS = frozenset({"full_observation"})
 """Env settings a protocol may give; anything else is a typo, refused at plan time."""
@@ -33,7 +36,7 @@ def env_factory(spec: RunSpec):
 def agent_config(spec: RunSpec) -> SACConfig:
     """The arm's SACConfig, validated: N < M, M < 1, G < 1 or dropout outside [0, 1) raise here,
     so ``--dry-run`` and the sweep's plan refuse them before any run starts."""
-    agent = {**spec.settings["agent"], "discount": float(spec.settings["run"].get("discount", 0.99))}
+    agent = {**spec.settings["agent"], "discount": RunSettings.of(spec.settings).discount}
     if "log_std_bounds" in agent:
         agent["log_std_bounds"] = tuple(agent["log_std_bounds"])
     return config_from(SACConfig, agent, device=spec.device).validate()
@@ -42,18 +45,15 @@ def agent_config(spec: RunSpec) -> SACConfig:
 def replay_config(spec: RunSpec, obs_dim: int, action_dim: int) -> ReplayConfig:
     """Slots for every transition the budget can store: T transitions need at most 2T slots,
     since every episode (one extra slot each) holds at least one transition."""
-    run = spec.settings["run"]
-    transitions = min(int(run["replay_size"]), spec.budget)
-    return ReplayConfig(capacity=2 * transitions + 2, obs_shape=(obs_dim,), action_dim=action_dim,
-                        n_step=int(run.get("n_step", 1)), discount=float(run.get("discount", 0.99)))
+    run = RunSettings.of(spec.settings)
+    return ReplayConfig(capacity=run.replay_capacity(spec.budget, shortest_episode=1), obs_shape=(obs_dim,),
+                        action_dim=action_dim, n_step=run.n_step, discount=run.discount)
 
 
 def _probe(spec: RunSpec) -> tuple[int, int, tuple]:
     """Observation and action sizes, and the task's action bounds (the critics' action units)."""
-    probe = env_factory(spec)(0)
-    dims = probe.observation_space.shape[0], probe.action_space.shape[0], probe.action_bounds
-    probe.close()
-    return dims
+    dims = probe(env_factory(spec))
+    return dims.obs_dim, dims.action_dim, dims.action_bounds
 
 
 def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
@@ -62,19 +62,20 @@ def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
     agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
     return OffPolicyTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
-                            spec.settings["run"], spec.seed, replay_device)
+                            RunSettings.of(spec.settings), spec.seed, replay_device)
 
 
 def plan_figures(spec: RunSpec) -> dict:
     """What --dry-run shows: G critic updates per env step after the seed frames, and the replay."""
     cfg = agent_config(spec)
     obs_dim, action_dim, _ = _probe(spec)
-    seed = int(spec.settings["run"].get("seed_frames", 0))
+    seed = RunSettings.of(spec.settings).seed_frames
     updates = max(0, spec.budget - seed) * cfg.utd
     return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim))}
-
 
 
 # Learning disabled for replicate.lr0_control: with lr 0 no gradient step changes a network, so
 # the control also skips them (the whole budget is seed phase) and costs only env steps.
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
+
+PAPER = Paper("redq", build_trainer, plan_figures, LEARNING_DISABLED)

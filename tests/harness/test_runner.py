@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from replications import registry
+import replications
 from harness.runner import Interrupted, RunError, execute, prepare
 from tests.helpers import eval_rows, interrupting, tiny_spec
 
@@ -13,8 +13,8 @@ from tests.helpers import eval_rows, interrupting, tiny_spec
 def test_same_seed_twice_gives_identical_eval_csv(tmp_path):
     a = tiny_spec(tmp_path / "a")
     b = tiny_spec(tmp_path / "b")
-    assert execute(a, registry.build_trainer, quiet=True) == "ok"
-    assert execute(b, registry.build_trainer, quiet=True) == "ok"
+    assert execute(a, replications.build_trainer, quiet=True) == "ok"
+    assert execute(b, replications.build_trainer, quiet=True) == "ok"
     rows = eval_rows(a.run_dir)
     assert rows == eval_rows(b.run_dir)
     assert [int(r["env_steps"]) for r in rows] == [0, 1000, 2000, 3000]
@@ -28,27 +28,27 @@ def test_same_seed_twice_gives_identical_eval_csv(tmp_path):
 
 def test_resume_after_interrupt_equals_a_straight_run(tmp_path, monkeypatch):
     straight = tiny_spec(tmp_path / "straight", budget=4000)
-    assert execute(straight, registry.build_trainer, quiet=True) == "ok"
+    assert execute(straight, replications.build_trainer, quiet=True) == "ok"
 
     spec = tiny_spec(tmp_path / "resumed", budget=4000)
     with pytest.raises(Interrupted):
-        execute(spec, interrupting(registry.build_trainer, 2000), quiet=True)
+        execute(spec, interrupting(replications.build_trainer, 2000), quiet=True)
     assert os.path.exists(os.path.join(spec.run_dir, "checkpoint.pt"))
     assert not os.path.exists(os.path.join(spec.run_dir, "done.json"))
     assert [int(r["env_steps"]) for r in eval_rows(spec.run_dir)] == [0, 1000]
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     assert eval_rows(spec.run_dir) == eval_rows(straight.run_dir)
 
 
 def test_finished_run_is_skipped(tmp_path):
     spec = tiny_spec(tmp_path, budget=1000)
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
-    assert execute(spec, registry.build_trainer, quiet=True) == "skipped"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "skipped"
 
 
 def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):
     spec = tiny_spec(tmp_path, budget=1000)
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     changed = tiny_spec(tmp_path, budget=1000, extra={"agent": {"lr": 3e-4}})
     with pytest.raises(RunError, match=r"settings\.agent\.lr \(0\.0001 -> 0\.0003\)"):
         prepare(changed)
@@ -58,12 +58,12 @@ def test_corrupted_checkpoint_is_moved_aside_and_results_kept(tmp_path, capsys):
     spec = tiny_spec(tmp_path, budget=2000)
 
     with pytest.raises(Interrupted):
-        execute(spec, interrupting(registry.build_trainer, 1000), quiet=True)
+        execute(spec, interrupting(replications.build_trainer, 1000), quiet=True)
     ckpt = os.path.join(spec.run_dir, "checkpoint.pt")
     with open(ckpt, "wb") as f:
         f.write(b"not a checkpoint")
     old_rows = eval_rows(spec.run_dir)
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     assert "unreadable checkpoint" in capsys.readouterr().err
     aside = [d for d in os.listdir(spec.run_dir) if d.startswith("aside-")]
     assert len(aside) == 1
@@ -75,7 +75,7 @@ def test_non_finite_loss_stops_the_run_as_diverged(tmp_path):
     spec = tiny_spec(tmp_path, budget=2000)
 
     def build_diverging(s):
-        trainer = registry.build_trainer(s)
+        trainer = replications.build_trainer(s)
         update = trainer.agent.update
 
         def bad_update(sampler, agent_steps):

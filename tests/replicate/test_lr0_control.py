@@ -37,13 +37,13 @@ def test_the_evaluation_only_control_writes_what_a_full_lr0_run_writes(tmp_path)
     seeded by the evaluation index: skipping the collection must leave every evaluation equal."""
     from dataclasses import replace
 
-    from replications import registry
+    import replications
     from harness.runner import execute
     from tests.helpers import TINY, eval_rows, tiny_spec
 
     spec = tiny_spec(tmp_path / "full", budget=2400, extra={"agent": {"lr": 0.0}, "run": {"seed_frames": 2400}})
     assert spec.settings["agent"]["lr"] == 0.0 and TINY["run"]["eval_every_frames"] == 1000
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     quick = replace(spec, run_dir=str(tmp_path / "quick" / "seed_0"))
     assert control._runs_evaluations_only(quick)
     assert control.evaluate_untouched(quick) == "ok"

@@ -9,7 +9,7 @@ import pytest
 import protocols
 from protocols import derive
 from replicate import cli
-from replications import registry
+import replications
 from harness.runner import RunSpec, execute
 from reports import checks as C
 
@@ -102,8 +102,9 @@ def test_drqv2_sac_arm_runs_the_pixel_sac_agent():
     from agents.pixel_sac import PixelSACConfig
     from replications import drq
     from harness.sweep import plan
+    from replications import PAPERS
 
-    _, runs = plan("drqv2", "paper", "/tmp/unused", None, ["sac"], ["cheetah_run"], (0,))
+    _, runs = plan(PAPERS["drqv2"], "paper", "/tmp/unused", None, ["sac"], ["cheetah_run"], (0,))
     cfg = drq.agent_config(runs[0].spec)
     assert isinstance(cfg, PixelSACConfig) and runs[0].spec.learner == "drq"
     assert (cfg.num_target_augs, cfg.num_q_augs, cfg.lr) == (2, 2, 1e-4)
@@ -122,10 +123,10 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
     spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=0, budget=s["run"]["seed_frames"] + 400,
                    settings=s, settings_hash=protocols.settings_hash({"settings": s}), protocol_sha=proto.sha256,
                    run_dir=str(tmp_path / "seed_0"))
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     rows = eval_rows(tmp_path / "seed_0")
     assert [int(r["env_steps"]) for r in rows] == [0, 2400] and int(rows[-1]["updates"]) == 50
-    fresh = registry.build_trainer(spec)
+    fresh = replications.build_trainer(spec)
     fresh.evaluations = 1
     assert fresh.evaluate()["return_mean"] == pytest.approx(float(rows[-1]["return_mean"]), rel=1e-5)
     fresh.close()
@@ -151,7 +152,7 @@ def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     for seed in proto.tiers["ci"].seeds:
         spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=seed, budget=check.budget, settings=s,
                        settings_hash="", protocol_sha=proto.sha256, run_dir=str(tmp_path))
-        trainer = registry.build_trainer(spec)
+        trainer = replications.build_trainer(spec)
         trainer.evaluations = frames // every
         finals.append(trainer.evaluate()["return_mean"])
         trainer.close()

@@ -11,7 +11,7 @@ import pytest
 import protocols
 from reports import report as rep
 from replicate import cli
-from replications import registry
+import replications
 from harness.runner import Interrupted, RunSpec, execute
 from tests.helpers import eval_rows, interrupting
 
@@ -36,8 +36,8 @@ def spec_for(out: Path, tier="ci", arm="redq", task="Pendulum-v1", seed=0, budge
 
 def test_same_seed_twice_gives_identical_eval_csv_with_q_bias(tmp_path):
     a, b = spec_for(tmp_path / "a", extra=[TINY]), spec_for(tmp_path / "b", extra=[TINY])
-    assert execute(a, registry.build_trainer, quiet=True) == "ok"
-    assert execute(b, registry.build_trainer, quiet=True) == "ok"
+    assert execute(a, replications.build_trainer, quiet=True) == "ok"
+    assert execute(b, replications.build_trainer, quiet=True) == "ok"
     rows = eval_rows(a.run_dir)
     assert rows == eval_rows(b.run_dir)
     assert [int(r["env_steps"]) for r in rows] == [0, 200, 400, 600]
@@ -48,13 +48,13 @@ def test_same_seed_twice_gives_identical_eval_csv_with_q_bias(tmp_path):
 
 def test_resume_after_interrupt_equals_a_straight_run(tmp_path):
     straight = spec_for(tmp_path / "straight", extra=[TINY])
-    assert execute(straight, registry.build_trainer, quiet=True) == "ok"
+    assert execute(straight, replications.build_trainer, quiet=True) == "ok"
     spec = spec_for(tmp_path / "resumed", extra=[TINY])
 
     with pytest.raises(Interrupted):  # at 400 env steps, a Pendulum episode boundary
-        execute(spec, interrupting(registry.build_trainer, 400), quiet=True)
+        execute(spec, interrupting(replications.build_trainer, 400), quiet=True)
     assert [int(r["env_steps"]) for r in eval_rows(spec.run_dir)] == [0, 200]
-    assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     assert eval_rows(spec.run_dir) == eval_rows(straight.run_dir)
 
 
@@ -116,7 +116,7 @@ def test_ci_check_is_not_replicated_at_learning_rate_zero(tmp_path):
     frozen = {"agent": {"lr": 0.0, "utd": 1, "batch_size": 16}, "run": {"eval_every_frames": check.budget}}
     for seed in proto.tiers["ci"].seeds:
         spec = spec_for(tmp_path, task=check.task, seed=seed, budget=check.budget, extra=[frozen])
-        assert execute(spec, registry.build_trainer, quiet=True) == "ok"
+        assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     report = rep.build(tmp_path / "redq" / "ci")
     (row,) = [r for r in report["checks"] if r["id"] == check.id]
     assert row["verdict"] == "not_replicated", row["reason"]
