@@ -22,6 +22,7 @@ from harness import checkpoint as ckpt
 from harness import provenance
 from harness.malloc import keep_freed_memory
 from harness.trainer import Diverged
+from protocols.settings import RunSettings
 
 EVAL_COLUMNS = ["env_steps", "agent_steps", "updates", "return_mean", "return_std", "episodes", "wall_s"]
 TRAIN_COLUMNS = ["env_steps", "agent_steps", "updates", "episodes", "episode_return", "fps",
@@ -270,128 +271,169 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
     if state == "done":
         return "skipped"
     keep_freed_memory()  # also in sweep workers that never pass through the CLI
-    for p in ("done.json",):
-        (run_dir / p).unlink(missing_ok=True)
-    trainer = build_trainer(spec)
-    run = spec.settings["run"]
-    ar = trainer.action_repeat
-    eval_every = int(run.get("eval_every_frames", 10_000))
-    ckpt_every = int(run.get("checkpoint_every_frames", 100_000))
-    log_every = int(run.get("train_log_every_frames", 2_000))
-    ls = _LoopState(next_eval=0, next_ckpt=ckpt_every, next_log=log_every)
-    ckpt_path = run_dir / "checkpoint.pt"
+    (run_dir / "done.json").unlink(missing_ok=True)
+    loop = _RunLoop(spec, run_dir, build_trainer, quiet)
+    loop.start(state)
+    status, reason = loop.train()
+    return loop.finish(status, reason)
 
-    if state == "resume":
+
+class _RunLoop:
+    """One run's loop, in named steps: start (fresh or from its checkpoint), train (evaluate,
+    step, log, checkpoint until the budget), finish (final checkpoint and done.json)."""
+
+    def __init__(self, spec: RunSpec, run_dir: Path, build_trainer, quiet: bool) -> None:
+        self.spec, self.run_dir, self.build_trainer, self.quiet = spec, run_dir, build_trainer, quiet
+        self.settings = RunSettings.of(spec.settings)
+        self.ckpt_path = run_dir / "checkpoint.pt"
+        self.trainer = build_trainer(spec)
+        self.ls = self.fresh_state()
+        self.last_eval: dict | None = None
+
+    def fresh_state(self) -> _LoopState:
+        return _LoopState(next_eval=0, next_ckpt=self.settings.checkpoint_every_frames,
+                          next_log=self.settings.train_log_every_frames)
+
+    # ------------------------------------------------------------------------- start
+    def start(self, state: str) -> None:
+        """Restore the checkpoint of a run being resumed (a corrupt one is moved aside and the run
+        starts over); clear a fresh run's CSVs; write the manifest and open the logs."""
+        if state == "resume":
+            self.resume()
+        else:
+            for p in ("eval.csv", "train.csv"):
+                (self.run_dir / p).unlink(missing_ok=True)
+        write_manifest(self.spec, self.run_dir, self.trainer.action_repeat)
+        self.eval_log = CsvLog(self.run_dir / "eval.csv", EVAL_COLUMNS)
+        self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
+        self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet)
+        self.t_start = time.time() - self.ls.wall_s
+        self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
+
+    def resume(self) -> None:
+        spec, trainer = self.spec, self.trainer
         try:
-            saved = ckpt.load(ckpt_path)
+            saved = ckpt.load(self.ckpt_path)
             trainer.load_state_dict(saved["trainer"])
-            ls = _LoopState(**{**saved["runner"], "acc": {}})
-            truncate_csv(run_dir / "eval.csv", trainer.env_steps - 1 if ls.next_eval <= trainer.env_steps else trainer.env_steps)
-            truncate_csv(run_dir / "train.csv", trainer.env_steps)
-            if not quiet:
+            self.ls = _LoopState(**{**saved["runner"], "acc": {}})
+            truncate_csv(self.run_dir / "eval.csv",
+                         trainer.env_steps - 1 if self.ls.next_eval <= trainer.env_steps else trainer.env_steps)
+            truncate_csv(self.run_dir / "train.csv", trainer.env_steps)
+            if not self.quiet:
                 print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
         except ckpt.CorruptCheckpoint as e:
-            aside = ckpt.move_aside(run_dir, ("checkpoint.pt", "eval.csv", "train.csv"))
+            aside = ckpt.move_aside(self.run_dir, ("checkpoint.pt", "eval.csv", "train.csv"))
             print(f"{spec.key}: {e}; moved it and the run's CSVs to {aside.name}/ and starting over",
                   file=sys.stderr)
             trainer.close()
-            trainer = build_trainer(spec)
-            ls = _LoopState(next_eval=0, next_ckpt=ckpt_every, next_log=log_every)
-    else:
-        for p in ("eval.csv", "train.csv"):
-            (run_dir / p).unlink(missing_ok=True)
+            self.trainer = self.build_trainer(spec)
+            self.ls = self.fresh_state()
 
-    write_manifest(spec, run_dir, ar)
-    eval_log = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS)
-    train_log = CsvLog(run_dir / "train.csv", TRAIN_COLUMNS)
-    progress = Progress(spec.key, spec.budget, trainer.env_steps, quiet)
-    t_start = time.time() - ls.wall_s
-    last_t, last_steps, last_updates = time.time(), trainer.env_steps, trainer.updates
-    status, reason, last_eval = "ok", "", None
+    # ------------------------------------------------------------------------- train
+    def train(self) -> tuple[str, str]:
+        """Step to the budget; (status, reason) of a run that ended by itself. Ctrl-C, SIGTERM
+        and submitit's preemption exit checkpoint (where the state is whole) and re-raise."""
+        trainer = self.trainer
+        try:
+            with StopFlag() as stop:
+                while trainer.env_steps < self.spec.budget:
+                    self.step_once()
+                    if stop.raised:
+                        self.save()
+                        raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames; "
+                                          "checkpoint written")
+                if self.last_eval is None or self.last_eval["env_steps"] < trainer.env_steps:
+                    self.evaluate()
+        except Diverged as e:
+            return "diverged", str(e)
+        except Interrupted:
+            self.close_all()
+            raise
+        except SystemExit:
+            # submitit's preemption handler exits from inside the run: keep the work done so far.
+            self.save()
+            self.close_all()
+            raise
+        except KeyboardInterrupt:
+            self.close_all()
+            raise Interrupted(f"{self.spec.key}: aborted; the last periodic checkpoint is kept") from None
+        except Exception as e:  # a crash inside a run must not lose the others' results
+            return "failed", f"{type(e).__name__}: {e}"
+        return "ok", ""
 
-    def save():
-        ls.wall_s = time.time() - t_start
-        runner_state = {k: v for k, v in asdict(ls).items() if k != "acc"}
-        ckpt.save_atomic(ckpt_path, {"trainer": trainer.state_dict(), "runner": runner_state,
-                                     "spec_key": spec.key, "settings_hash": spec.settings_hash})
+    def step_once(self) -> None:
+        """Evaluate when due, take one trainer step, then log and checkpoint when due."""
+        trainer, ls = self.trainer, self.ls
+        if trainer.env_steps >= ls.next_eval:
+            self.evaluate()
+            self.progress.update(trainer.env_steps, f"return {self.last_eval['return_mean']:.1f}")
+        metrics = trainer.step()
+        for k, v in metrics.items():
+            if isinstance(v, (int, float)):
+                total, n = ls.acc.get(k, (0.0, 0))
+                ls.acc[k] = (total + float(v), n + 1)
+        if trainer.env_steps >= ls.next_log:
+            self.log_train()
+        if trainer.env_steps >= ls.next_ckpt and trainer.at_episode_boundary:
+            self.save()
+            ls.next_ckpt += self.settings.checkpoint_every_frames
 
-    def evaluate():
-        nonlocal last_eval
+    def evaluate(self) -> None:
+        trainer = self.trainer
         row = trainer.evaluate()
-        last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
-                     "updates": trainer.updates, **row, "wall_s": time.time() - t_start}
-        eval_log.write(last_eval)
-        ls.next_eval += eval_every
+        self.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
+                          "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
+        self.eval_log.write(self.last_eval)
+        self.ls.next_eval += self.settings.eval_every_frames
 
-    def close_all():
-        progress.close()
-        eval_log.close()
-        train_log.close()
+    def log_train(self) -> None:
+        """One train.csv row: the mean of each diagnostic since the last row, rates and costs."""
+        trainer, ls = self.trainer, self.ls
+        now = time.time()
+        dt = max(now - self.last_t, 1e-9)
+        row = {k: total / n for k, (total, n) in ls.acc.items()}
+        row.update(env_steps=trainer.env_steps, agent_steps=trainer.agent_steps,
+                   updates=trainer.updates, episodes=trainer.episodes,
+                   fps=(trainer.env_steps - self.last_steps) / dt,
+                   updates_per_s=(trainer.updates - self.last_updates) / dt,
+                   **trainer.cost)
+        self.train_log.write(row)
+        ls.acc.clear()
+        self.last_t, self.last_steps, self.last_updates = now, trainer.env_steps, trainer.updates
+        ls.next_log += self.settings.train_log_every_frames
+        self.progress.update(trainer.env_steps)
+
+    def save(self) -> None:
+        self.ls.wall_s = time.time() - self.t_start
+        runner_state = {k: v for k, v in asdict(self.ls).items() if k != "acc"}
+        ckpt.save_atomic(self.ckpt_path, {"trainer": self.trainer.state_dict(), "runner": runner_state,
+                                          "spec_key": self.spec.key, "settings_hash": self.spec.settings_hash})
+
+    def close_all(self) -> None:
+        self.progress.close()
+        self.eval_log.close()
+        self.train_log.close()
+        self.trainer.close()
+
+    # ------------------------------------------------------------------------ finish
+    def finish(self, status: str, reason: str) -> str:
+        """Close the logs, checkpoint a finished run (a longer budget continues from it) and
+        write done.json; returns the status."""
+        trainer = self.trainer
+        self.progress.close()
+        self.eval_log.close()
+        self.train_log.close()
+        if status == "ok":
+            self.save()
+        done = {"status": status, "reason": reason, "wall_s": time.time() - self.t_start,
+                "env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps, "updates": trainer.updates,
+                "action_repeat": trainer.action_repeat, "final_eval": self.last_eval, "cost": dict(trainer.cost)}
+        done.update(trainer.final_figures())
         trainer.close()
-
-    try:
-        with StopFlag() as stop:
-            while trainer.env_steps < spec.budget:
-                if trainer.env_steps >= ls.next_eval:
-                    evaluate()
-                    progress.update(trainer.env_steps, f"return {last_eval['return_mean']:.1f}")
-                metrics = trainer.step()
-                for k, v in metrics.items():
-                    if isinstance(v, (int, float)):
-                        s, n = ls.acc.get(k, (0.0, 0))
-                        ls.acc[k] = (s + float(v), n + 1)
-                if trainer.env_steps >= ls.next_log:
-                    now = time.time()
-                    dt = max(now - last_t, 1e-9)
-                    row = {k: s / n for k, (s, n) in ls.acc.items()}
-                    row.update(env_steps=trainer.env_steps, agent_steps=trainer.agent_steps,
-                               updates=trainer.updates, episodes=getattr(trainer, "episodes", 0),
-                               fps=(trainer.env_steps - last_steps) / dt,
-                               updates_per_s=(trainer.updates - last_updates) / dt,
-                               **getattr(trainer, "cost", {}))
-                    train_log.write(row)
-                    ls.acc.clear()
-                    last_t, last_steps, last_updates = now, trainer.env_steps, trainer.updates
-                    ls.next_log += log_every
-                    progress.update(trainer.env_steps)
-                boundary = getattr(trainer, "at_episode_boundary", True)
-                if trainer.env_steps >= ls.next_ckpt and boundary:
-                    save()
-                    ls.next_ckpt += ckpt_every
-                if stop.raised:
-                    save()
-                    raise Interrupted(f"{spec.key}: interrupted at {trainer.env_steps} frames; checkpoint written")
-            if last_eval is None or last_eval["env_steps"] < trainer.env_steps:
-                evaluate()
-    except Diverged as e:
-        status, reason = "diverged", str(e)
-    except Interrupted:
-        close_all()
-        raise
-    except SystemExit:
-        # submitit's preemption handler exits from inside the run: keep the work done so far.
-        save()
-        close_all()
-        raise
-    except KeyboardInterrupt:
-        close_all()
-        raise Interrupted(f"{spec.key}: aborted; the last periodic checkpoint is kept") from None
-    except Exception as e:  # a crash inside a run must not lose the others' results
-        status, reason = "failed", f"{type(e).__name__}: {e}"
-    progress.close()
-    eval_log.close()
-    train_log.close()
-    if status == "ok":
-        save()  # the final state, so a longer budget can continue from here
-    done = {"status": status, "reason": reason, "wall_s": time.time() - t_start,
-            "env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps, "updates": trainer.updates,
-            "action_repeat": ar, "final_eval": last_eval, "cost": getattr(trainer, "cost", {})}
-    done.update(getattr(trainer, "final_figures", lambda: {})())
-    trainer.close()
-    write_json_atomic(run_dir / "done.json", done)
-    if not quiet and status != "ok":
-        print(f"{spec.key}: {status}: {reason}", file=sys.stderr)
-    return status
+        write_json_atomic(self.run_dir / "done.json", done)
+        if not self.quiet and status != "ok":
+            print(f"{self.spec.key}: {status}: {reason}", file=sys.stderr)
+        return status
 
 
 def write_manifest(spec: RunSpec, run_dir: Path, action_repeat: int) -> None:

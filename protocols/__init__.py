@@ -275,7 +275,35 @@ def parse_seeds(spec) -> tuple[int, ...]:
 
 
 def load(path: str | Path) -> Protocol:
+    """Read and validate one protocol file (and its ``NAME_expected.toml`` sidecar, if any);
+    ProtocolError names the file and the dotted key of the first problem."""
     path = Path(path)
+    name = path.name
+    data, extra_checks, raw_bytes = _read(path)
+    r = _Reader(name, data)
+    paper = r.sub("paper")
+    base = r.sub("settings")
+    settings = Settings(**{s: dict(base.get(s, dict, {})) for s in SECTIONS})
+    base.sub("run", {}).check_run()
+    presets = {k: dict(v) for k, v in r.get("presets", dict, {}).items()}
+    for k in presets:
+        r.sub("presets").sub(k).delta()
+    tasks = _tasks(r, presets)
+    arms = _arms(r, tasks)
+    tiers = _tiers(r, tasks, arms)
+    checks = _checks(r, extra_checks, tasks, arms)
+    return Protocol(
+        name=paper.get("name", str), title=paper.get("title", str), citation=paper.get("citation", str),
+        trainer=paper.get("trainer", str, "offpolicy"), agent=paper.get("agent", str),
+        env=paper.get("env", str), base=settings, presets=presets, tasks=tasks, arms=arms,
+        tiers=tiers, checks=checks, substitutions=tuple(paper.get("substitutions", list, [])),
+        path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
+        band_rule=paper.get("band_rule", str, ""),
+    )
+
+
+def _read(path: Path) -> tuple[dict, list[tuple[str, dict]], bytes]:
+    """The file's table, the sidecar's checks (file name, table) and the bytes ``sha256`` hashes."""
     name = path.name
     try:
         raw_bytes = path.read_bytes()
@@ -294,26 +322,24 @@ def load(path: str | Path) -> Protocol:
             raise ProtocolError(f"{extra.name}: not valid TOML: {e}") from None
         extra_checks = [(extra.name, c) for c in edata.get("checks", [])]
         raw_bytes += extra.read_bytes()
-    r = _Reader(name, data)
-    paper = r.sub("paper")
-    base = r.sub("settings")
-    settings = Settings(**{s: dict(base.get(s, dict, {})) for s in SECTIONS})
-    base.sub("run", {}).check_run()
-    presets = {k: dict(v) for k, v in r.get("presets", dict, {}).items()}
-    for k in presets:
-        r.sub("presets").sub(k).delta()
+    return data, extra_checks, raw_bytes
 
+
+def _tasks(r: _Reader, presets: dict[str, dict]) -> dict[str, Task]:
     tasks: dict[str, Task] = {}
     for tname, t in r.get("tasks", dict).items():
-        tr = _Reader(name, t, f"tasks.{tname}")
+        tr = _Reader(r.file, t, f"tasks.{tname}")
         preset = tr.get("preset", str, None)
         if preset is not None and preset not in presets:
             tr.fail("preset", f"unknown preset {preset!r} (known: {', '.join(presets)})")
         tasks[tname] = Task(tname, preset, tr.delta(), tr.get("source", str, ""))
+    return tasks
 
+
+def _arms(r: _Reader, tasks: dict[str, Task]) -> dict[str, Arm]:
     arms: dict[str, Arm] = {}
     for aname, a in r.get("arms", dict).items():
-        ar = _Reader(name, a, f"arms.{aname}")
+        ar = _Reader(r.file, a, f"arms.{aname}")
         task_deltas, task_sources = {}, {}
         for tname, t in ar.get("tasks", dict, {}).items():
             if tname not in tasks:
@@ -323,10 +349,13 @@ def load(path: str | Path) -> Protocol:
             task_sources[tname] = tr.get("source", str, "")
         arms[aname] = Arm(aname, ar.get("description", str, ""), ar.delta(), ar.get("learner", str, None),
                           task_deltas, task_sources)
+    return arms
 
+
+def _tiers(r: _Reader, tasks: dict[str, Task], arms: dict[str, Arm]) -> dict[str, Tier]:
     tiers: dict[str, Tier] = {}
     for tier_name, t in r.get("tiers", dict).items():
-        tr = _Reader(name, t, f"tiers.{tier_name}")
+        tr = _Reader(r.file, t, f"tiers.{tier_name}")
         if tier_name not in TIERS:
             r.fail(f"tiers.{tier_name}", f"unknown tier (known: {', '.join(TIERS)})")
         tt = tr.get("tasks", (list, str))
@@ -342,94 +371,108 @@ def load(path: str | Path) -> Protocol:
             seeds = parse_seeds(tr.get("seeds", (int, list, str)))
         except ValueError as e:
             tr.fail("seeds", str(e))
-        budget = tr.get("budget", (int, str), None)
-        if budget == "preset":
-            budget = None
-        elif isinstance(budget, str):
-            tr.fail("budget", f"expected an integer number of env steps or 'preset', got {budget!r}")
-        elif budget is not None and budget <= 0:
-            tr.fail("budget", f"must be positive, got {budget}")
-        tiers[tier_name] = Tier(tier_name, ttasks, tarms, seeds, budget, tr.delta(),
+        tiers[tier_name] = Tier(tier_name, ttasks, tarms, seeds, _tier_budget(tr), tr.delta(),
                                 tr.get("description", str, ""))
+    return tiers
 
-    checks = []
-    seen = set()
-    for i, (fname, c) in enumerate([(name, c) for c in r.get("checks", list, [])] + extra_checks):
-        cr = _Reader(fname, c, f"checks[{c.get('id', i)}]")
-        kind = cr.get("kind", str, "value")
-        if kind not in CHECK_KINDS:
-            cr.fail("kind", f"unknown kind {kind!r} (known: {', '.join(CHECK_KINDS)})")
-        arm = cr.get("arm", str)
-        if arm not in arms:
-            cr.fail("arm", f"unknown arm {arm!r}")
-        task = cr.get("task", str)
-        if task not in tasks:
-            cr.fail("task", f"unknown task {task!r}")
-        other = cr.get("other_arm", str, None)
-        if kind in ("ordering", "ratio", "cost_ratio") and other not in arms:
-            cr.fail("other_arm", f"an {kind} check needs a known other_arm, got {other!r}")
-        er = cr.sub("expected")
-        ev = er.get("value", (int, float))
-        source = er.get("source", str)
-        if not source.strip():
-            er.fail("source", "every expected number needs a source")
-        per_seed = er.get("per_seed", list, [])
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in per_seed):
-            er.fail("per_seed", f"expected a list of numbers, got {per_seed!r}")
-        per_censored = er.get("per_seed_censored", list, [])
-        if per_censored and (len(per_censored) != len(per_seed) or not all(isinstance(x, bool) for x in per_censored)):
-            er.fail("per_seed_censored", f"expected {len(per_seed)} booleans, one per per_seed value")
-        band = cr.get("band", list, None)
-        if band is not None:
-            if len(band) != 2 or not all(isinstance(x, (int, float)) for x in band) or band[0] > band[1]:
-                cr.fail("band", f"expected [lo, hi] with lo <= hi, got {band!r}")
-            band = (float(band[0]), float(band[1]))
-        elif kind in ("value", "steps_to_threshold", "ratio", "cost_ratio"):
-            cr.fail("band", f"a {kind} check needs a tolerance band [lo, hi]")
-        stat = cr.get("statistic", str, "mean")
-        if stat not in VERDICT_STATISTICS:
-            cr.fail("statistic", f"unknown statistic {stat!r}")
-        ctiers = tuple(cr.get("tiers", list))
-        for x in ctiers:
-            if x not in TIERS:
-                cr.fail("tiers", f"unknown tier {x!r}")
-        cid = cr.get("id", str)
-        if cid in seen:
-            cr.fail("id", "duplicate check id")
-        seen.add(cid)
-        threshold = cr.get("threshold", (int, float), None)
-        column = cr.get("threshold_column", str, None)
-        if column is not None and kind != "steps_to_threshold":
-            cr.fail("threshold_column", "only a steps_to_threshold check reads its threshold from a column")
-        if kind == "steps_to_threshold" and (threshold is None) == (column is None):
-            cr.fail("threshold", "a steps_to_threshold check needs a threshold or a threshold_column (one of them)")
-        metric, budget = cr.get("metric", str), cr.get("budget", int)
-        if reads_frames(metric, kind):
-            try:
-                first, last = metric_span(metric)
-            except ValueError:
-                cr.fail("metric", f"expected NAME@FRAMES or NAME@FIRST..LAST in frames, got {metric!r}")
-            if last > budget or (first is not None and not 0 <= first <= last):
-                cr.fail("metric", f"{metric!r} reads outside 0..budget ({budget}) or ends before it starts")
-        checks.append(Check(
-            id=cid, kind=kind, arm=arm, task=task, metric=metric,
-            budget=budget, statistic=stat,
-            expected=Expected(float(ev), source, er.get("derivation", str, ""),
-                              er.get("spread", (int, float), None), er.get("seeds", int, None),
-                              tuple(float(x) for x in per_seed), tuple(per_censored)),
-            band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),
-            tiers=ctiers, threshold=None if threshold is None else float(threshold), threshold_column=column,
-            other_arm=other, note=cr.get("note", str, ""),
-        ))
 
-    return Protocol(
-        name=paper.get("name", str), title=paper.get("title", str), citation=paper.get("citation", str),
-        trainer=paper.get("trainer", str, "offpolicy"), agent=paper.get("agent", str),
-        env=paper.get("env", str), base=settings, presets=presets, tasks=tasks, arms=arms,
-        tiers=tiers, checks=tuple(checks), substitutions=tuple(paper.get("substitutions", list, [])),
-        path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
-        band_rule=paper.get("band_rule", str, ""),
+def _tier_budget(tr: _Reader) -> int | None:
+    budget = tr.get("budget", (int, str), None)
+    if budget == "preset":
+        return None
+    if isinstance(budget, str):
+        tr.fail("budget", f"expected an integer number of env steps or 'preset', got {budget!r}")
+    elif budget is not None and budget <= 0:
+        tr.fail("budget", f"must be positive, got {budget}")
+    return budget
+
+
+def _checks(r: _Reader, extra_checks: list[tuple[str, dict]], tasks: dict[str, Task],
+            arms: dict[str, Arm]) -> tuple[Check, ...]:
+    checks, seen = [], set()
+    for i, (fname, c) in enumerate([(r.file, c) for c in r.get("checks", list, [])] + extra_checks):
+        check = _check(_Reader(fname, c, f"checks[{c.get('id', i)}]"), tasks, arms, seen)
+        seen.add(check.id)
+        checks.append(check)
+    return tuple(checks)
+
+
+def _check(cr: _Reader, tasks: dict[str, Task], arms: dict[str, Arm], seen: set[str]) -> Check:
+    kind = cr.get("kind", str, "value")
+    if kind not in CHECK_KINDS:
+        cr.fail("kind", f"unknown kind {kind!r} (known: {', '.join(CHECK_KINDS)})")
+    arm = cr.get("arm", str)
+    if arm not in arms:
+        cr.fail("arm", f"unknown arm {arm!r}")
+    task = cr.get("task", str)
+    if task not in tasks:
+        cr.fail("task", f"unknown task {task!r}")
+    other = cr.get("other_arm", str, None)
+    if kind in ("ordering", "ratio", "cost_ratio") and other not in arms:
+        cr.fail("other_arm", f"an {kind} check needs a known other_arm, got {other!r}")
+    expected = _expected(cr.sub("expected"))
+    band = _band(cr, kind)
+    stat = cr.get("statistic", str, "mean")
+    if stat not in VERDICT_STATISTICS:
+        cr.fail("statistic", f"unknown statistic {stat!r}")
+    ctiers = tuple(cr.get("tiers", list))
+    for x in ctiers:
+        if x not in TIERS:
+            cr.fail("tiers", f"unknown tier {x!r}")
+    cid = cr.get("id", str)
+    if cid in seen:
+        cr.fail("id", "duplicate check id")
+    threshold = cr.get("threshold", (int, float), None)
+    column = cr.get("threshold_column", str, None)
+    if column is not None and kind != "steps_to_threshold":
+        cr.fail("threshold_column", "only a steps_to_threshold check reads its threshold from a column")
+    if kind == "steps_to_threshold" and (threshold is None) == (column is None):
+        cr.fail("threshold", "a steps_to_threshold check needs a threshold or a threshold_column (one of them)")
+    metric, budget = cr.get("metric", str), cr.get("budget", int)
+    _check_metric(cr, metric, kind, budget)
+    return Check(
+        id=cid, kind=kind, arm=arm, task=task, metric=metric, budget=budget, statistic=stat,
+        expected=expected, band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),
+        tiers=ctiers, threshold=None if threshold is None else float(threshold), threshold_column=column,
+        other_arm=other, note=cr.get("note", str, ""),
     )
+
+
+def _expected(er: _Reader) -> Expected:
+    ev = er.get("value", (int, float))
+    source = er.get("source", str)
+    if not source.strip():
+        er.fail("source", "every expected number needs a source")
+    per_seed = er.get("per_seed", list, [])
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in per_seed):
+        er.fail("per_seed", f"expected a list of numbers, got {per_seed!r}")
+    per_censored = er.get("per_seed_censored", list, [])
+    if per_censored and (len(per_censored) != len(per_seed) or not all(isinstance(x, bool) for x in per_censored)):
+        er.fail("per_seed_censored", f"expected {len(per_seed)} booleans, one per per_seed value")
+    return Expected(float(ev), source, er.get("derivation", str, ""), er.get("spread", (int, float), None),
+                    er.get("seeds", int, None), tuple(float(x) for x in per_seed), tuple(per_censored))
+
+
+def _band(cr: _Reader, kind: str) -> tuple[float, float] | None:
+    band = cr.get("band", list, None)
+    if band is not None:
+        if len(band) != 2 or not all(isinstance(x, (int, float)) for x in band) or band[0] > band[1]:
+            cr.fail("band", f"expected [lo, hi] with lo <= hi, got {band!r}")
+        return float(band[0]), float(band[1])
+    if kind in ("value", "steps_to_threshold", "ratio", "cost_ratio"):
+        cr.fail("band", f"a {kind} check needs a tolerance band [lo, hi]")
+    return None
+
+
+def _check_metric(cr: _Reader, metric: str, kind: str, budget: int) -> None:
+    if not reads_frames(metric, kind):
+        return
+    try:
+        first, last = metric_span(metric)
+    except ValueError:
+        cr.fail("metric", f"expected NAME@FRAMES or NAME@FIRST..LAST in frames, got {metric!r}")
+    if last > budget or (first is not None and not 0 <= first <= last):
+        cr.fail("metric", f"{metric!r} reads outside 0..budget ({budget}) or ends before it starts")
 
 
 def load_paper(paper: str) -> Protocol:

@@ -1,4 +1,5 @@
-"""The runner: determinism, resume equals a straight run, interruption, damage, mismatches."""
+"""The runner on DrQ-v2 runs: determinism, resume equals a straight run, interruption, damage,
+mismatches (every paper's trainer keeps the contract in test_trainer_contract.py: finished runs skipped)."""
 
 import json
 import os
@@ -38,12 +39,6 @@ def test_resume_after_interrupt_equals_a_straight_run(tmp_path, monkeypatch):
     assert [int(r["env_steps"]) for r in eval_rows(spec.run_dir)] == [0, 1000]
     assert execute(spec, replications.build_trainer, quiet=True) == "ok"
     assert eval_rows(spec.run_dir) == eval_rows(straight.run_dir)
-
-
-def test_finished_run_is_skipped(tmp_path):
-    spec = tiny_spec(tmp_path, budget=1000)
-    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
-    assert execute(spec, replications.build_trainer, quiet=True) == "skipped"
 
 
 def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):
