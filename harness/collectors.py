@@ -39,6 +39,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
+from harness.evaluation import run_episodes
 from harness.seeding import seed_stream
 from harness.trainer import Trainer
 
@@ -495,20 +496,11 @@ class ParallelCollectorTrainer(Trainer):
         by the evaluation index: no training stream moves. Collectors keep running meanwhile
         (they block once the data queue is full)."""
         t0 = time.perf_counter()
-        returns, lengths = [], []
-        for ep in range(self.cfg.eval_episodes):
-            obs, _ = self._eval_env.reset(seed=seed_stream(self.seed, "eval_episode", self.evaluations, ep))
-            total, n, done = 0.0, 0, False
-            while not done:
-                action = self.agent.act(obs, self.agent_steps, eval_mode=True)
-                obs, reward, terminated, truncated, _ = self._eval_env.step(action)
-                total, n, done = total + float(reward), n + 1, terminated or truncated
-            returns.append(total)
-            lengths.append(n)
+        episodes = run_episodes(self._eval_env, self.agent, self.seed, self.evaluations, self.cfg.eval_episodes,
+                                self.agent_steps)
         self.evaluations += 1
         self.cost["eval_s"] += time.perf_counter() - t0
-        return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-                "episodes": len(returns), "length_mean": float(np.mean(lengths))}
+        return {**episodes.summary(), "length_mean": float(np.mean(episodes.lengths))}
 
     def cost_summary(self) -> dict[str, float]:
         """Where the wall time went: waiting for collectors vs updating vs broadcasting."""

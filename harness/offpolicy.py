@@ -16,6 +16,7 @@ import torch
 
 from agents.replay import Replay, ReplayConfig
 from protocols.settings import RunSettings
+from harness.evaluation import run_episodes
 from harness.seeding import seed_stream
 from harness.trainer import Diverged, Trainer
 
@@ -93,25 +94,12 @@ class OffPolicyTrainer(Trainer):
         t0 = time.perf_counter()
         if self._eval_env is None:
             self._eval_env = self.make_env(seed_stream(self.seed, "eval_env"))
-        returns, bias = [], []
-        for ep in range(self.eval_episodes):
-            obs, _ = self._eval_env.reset(seed=seed_stream(self.seed, "eval_episode", self.evaluations, ep))
-            total, done, trace = 0.0, False, []
-            while not done:
-                action = self.agent.act(obs, self.agent_steps, eval_mode=True)
-                next_obs, reward, terminated, truncated, _ = self._eval_env.step(action)
-                if ep == 0 and self.agent.estimates_q:
-                    trace.append((obs, action, float(reward)))
-                total += float(reward)
-                done = terminated or truncated
-                obs = next_obs
-            returns.append(total)
-            if trace:
-                bias = normalized_q_bias(self.agent, trace, self.discount)
+        episodes = run_episodes(self._eval_env, self.agent, self.seed, self.evaluations, self.eval_episodes,
+                                self.agent_steps, trace_first=self.agent.estimates_q)
+        bias = normalized_q_bias(self.agent, episodes.trace, self.discount) if episodes.trace else []
         self.evaluations += 1
         self.cost["eval_s"] += time.perf_counter() - t0
-        out = {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-               "episodes": len(returns)}
+        out = episodes.summary()
         if len(bias):
             out["q_bias_mean"], out["q_bias_std"] = float(np.mean(bias)), float(np.std(bias))
         return out
