@@ -3,9 +3,9 @@
     python -m protocols.derive drqv2        # rewrites protocols/drqv2_expected.toml
     python -m protocols.derive drq          # rewrites protocols/drq_expected.toml (steps-to-threshold)
 
-The recipe (the same as shared reference papers.md §3.3): per seed, the evaluation nearest to
-the target frame; then the mean and population std (or the median and interquartile range)
-over seeds. "final" is the largest frame every seed reaches. Steps-to-threshold per seed is
+The recipe (the same as docs/references/drqv2.md#official-curves): per seed, the evaluation
+nearest to the target frame; then the mean and population std (or the median and interquartile
+range) over seeds. "final" is the largest frame every seed reaches. Steps-to-threshold per seed is
 the first evaluated frame whose return reaches the threshold, censored at the seed's last
 frame. A test regenerates the file and compares, so the numbers cannot drift from the curves.
 """
@@ -22,7 +22,8 @@ import numpy as np
 CURVES = Path(__file__).parent / "curves"
 BAND_FLOOR = 25.0  # return points on DMC's 0-1000 scale; see band_rule in drqv2.toml
 DRQV2_EVAL_INTERVAL = 20_000
-# walker_walk has one failed seed (24 at 1M frames), so its checks use the median (papers.md §3.3).
+# walker_walk has one failed seed (24 at 1M frames), so its checks use the median
+# (docs/references/drqv2.md#walker-walk-median).
 MEDIAN_TASKS = {"walker_walk"}
 # Thresholds for steps-to-threshold checks: a stated return per task (rounded 80% of the final
 # mean), chosen so that most official seeds reach it well before the final frame.
