@@ -4,7 +4,7 @@
 ``torch.baddbmm`` per layer instead of a Python loop over ``nn.Module`` s, so an ensemble of ten
 costs one kernel per layer. Everything that must stay per member does: initialization (drawn as E
 independent ``nn.Linear`` s would be), dropout masks, LayerNorm gains and the spectral-norm power
-iteration. ``tests/test_ensemble.py`` pins the ensemble to a plain loop of critics.
+iteration. ``tests/agents/test_ensemble.py`` pins the ensemble to a plain loop of critics.
 """
 
 from __future__ import annotations

@@ -28,7 +28,8 @@ Tracer = Callable[[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Hyper-parameters of the learned planners (lidar.md §1.7); None = the planner's own default."""
+    """Hyper-parameters of the learned planners (docs/references/lidar.md#planners); None = the
+    planner's own default."""
 
     density: tuple[int, int] = (40, 30)  # ray grid (W, H)
     max_rays: int = 15  # K
@@ -112,7 +113,8 @@ class RandomPlanner:
 
 def voxel_weights(obs: np.ndarray, recon: np.ndarray, kind: str = "entropy") -> np.ndarray:
     """How much measuring a voxel is worth: uncertainty of sigma(recon), damped by 1/(1+|X|) where
-    it was already measured. The exact weight of Zimmermann et al. is unverified (lidar.md §2)."""
+    it was already measured. The exact weight of Zimmermann et al. is unverified
+    (docs/references/lidar.md#zimmermann)."""
     p = 1.0 / (1.0 + np.exp(-np.clip(recon, -30, 30)))
     if kind == "entropy":
         eps = 1e-12
@@ -169,7 +171,8 @@ def brute_force_greedy(footprints: np.ndarray, valid: np.ndarray, weights: np.nd
 
 
 class GreedyPlanner(RandomPlanner):
-    """Zimmermann et al.'s prioritized greedy planner as weighted max coverage (lidar.md §2)."""
+    """Zimmermann et al.'s prioritized greedy planner as weighted max coverage
+    (docs/references/lidar.md#greedy-spec)."""
 
     def __init__(self, density: tuple[int, int], max_rays: int, tracer: Tracer, weight: str = "entropy"):
         super().__init__(density, max_rays)
@@ -346,7 +349,7 @@ class DQNPlanner(_Learned):
 
 
 class ActorCriticPlanner(_Learned):
-    """DDPG-style deterministic actor-critic over four action parametrisations (lidar.md §1.7).
+    """DDPG-style deterministic actor-critic over four action parametrisations (docs/references/lidar.md#planners).
 
     - ``ddpg``: tanh (2, K) = (azimuth, elevation) per ray in [-1, 1].
     - ``beta``: the thesis' "simple stochastic" agent: softplus+1 gives (alpha_az, alpha_el,

@@ -1,4 +1,5 @@
-"""The CARLA lane task of seed 001, for machines that have a CARLA server.
+"""The CARLA lane task of Wattanawong & Mo 2022 (docs/references/droq.md#carla-protocol), for
+machines that have a CARLA server.
 
 The study ran gym_carla's ``carla-v0`` (CARLA 0.9.6, task "Lane") on one GPU per env. This adapter
 talks to a running CARLA server through the ``carla`` client package, imported only when an env
@@ -27,7 +28,7 @@ class CarlaUnavailable(ConnectionError):
 
 @dataclass(frozen=True)
 class CarlaConfig:
-    """Defaults are the study's gym_carla settings (papers.md section 6.3)."""
+    """Defaults are the study's gym_carla settings (docs/references/droq.md#carla-protocol)."""
 
     host: str = "localhost"
     """Address of the CARLA server (``CarlaUE4.sh`` listens on port 2000 by default)."""

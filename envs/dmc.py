@@ -31,7 +31,7 @@ SUITE_EPISODE_STEPS = 1000
 control timestep, ``Environment._step_limit``)."""
 EPISODE_STEPS = {"reach_duplo": 250}
 """Where an episode is not :data:`SUITE_EPISODE_STEPS` control steps: the manipulation tasks'
-10 s time limit at a 0.04 s control timestep (``tests/test_dmc_env.py`` reads both off the
+10 s time limit at a 0.04 s control timestep (``tests/envs/test_dmc.py`` reads both off the
 loaded envs)."""
 
 

@@ -1,4 +1,5 @@
-"""A driving task that runs on CPUs, standing in for the CARLA lane task of seed 001.
+"""A driving task that runs on CPUs, standing in for the CARLA lane task of Wattanawong & Mo 2022
+(docs/references/droq.md#carla-protocol).
 
 CARLA needs its own GPU server. highway-env's ``racetrack-v0`` (a kinematic bicycle car on a
 closed two-lane track with one IDM car ahead) is the closest real simulator that installs from

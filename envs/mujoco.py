@@ -5,7 +5,7 @@ task's bounds, which it exposes as ``action_bounds`` for critics that see action
 units), returns float32 observations, keeps ``terminated`` (a failure state: no bootstrap) apart
 from ``truncated`` (the 1000-step time limit: bootstrap), has ``action_repeat = 1`` and seeds
 itself on its first reset. ``gymnasium.utils.env_checker.check_env`` passes on each
-(``tests/test_mujoco_env.py``).
+(``tests/envs/test_mujoco.py``).
 
 MBPO's truncated observations (``AntTruncatedObs-v2``, ``HumanoidTruncatedObs-v2``) are registered
 by DroQ's fork of the REDQ code (TakuyaHiraoka/Dropout-Q-Functions-for-Doubly-Efficient-
@@ -16,7 +16,7 @@ and ``qvel`` only: Ant 13 + 14 = 27 dims (contact forces ``cfrc_ext`` dropped), 
 the same vector from the same MuJoCo fields, in the same order, with its observation switches
 ``include_cfrc_ext_in_observation=False`` (Ant) and
 ``include_{cinert,cvel,qfrc_actuator,cfrc_ext}_in_observation=False`` (Humanoid); no wrapper is
-needed. ``tests/test_mujoco_env.py`` checks the content against ``data.qpos[2:]``, ``data.qvel``.
+needed. ``tests/envs/test_mujoco.py`` checks the content against ``data.qpos[2:]``, ``data.qvel``.
 """
 
 from __future__ import annotations

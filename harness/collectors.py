@@ -1,4 +1,5 @@
-"""Parallel data collection for the CARLA study (seed 001): ``a`` collector processes, one learner.
+"""Parallel data collection for the CARLA study (Wattanawong & Mo 2022,
+docs/references/droq.md#carla-protocol): ``a`` collector processes, one learner.
 
 The study (ja5087/sac_carla_exploration, PARL/xparl ``ParallelEnv``) stepped ``a`` envs per
 collection round and then ran ``for _ in range(utd): agent.learn(...)``, so "UTD 1" with a = 3
@@ -13,7 +14,7 @@ broadcast (the end of warm-up) they act uniformly at random, as the study did be
 transitions. Transport is two kinds of queue: one bounded data queue (its size bounds how far
 collectors run ahead of the learner, hence the policy lag) and one weights queue per collector.
 
-Guarantees, each with a test in tests/test_collectors.py:
+Guarantees, each with a test in tests/harness/test_collectors.py:
 - every transition is delivered exactly once: per-collector sequence numbers, checked on arrival
   (:class:`SequenceChecker` raises on a gap or a duplicate);
 - clean shutdown: collectors are daemonic, ignore Ctrl-C (the learner decides), exit when the
@@ -353,7 +354,7 @@ class ShardedReplay:
 
 @dataclass(frozen=True)
 class CollectorConfig:
-    """The collection side of the study's CARLA protocol (papers.md section 6.3)."""
+    """The collection side of the study's CARLA protocol (docs/references/droq.md#carla-protocol)."""
 
     num_collectors: int = 3
     """a, parallel collector processes (the study ran 3, and 1 for the ``_a1`` runs)."""
@@ -389,7 +390,7 @@ class CollectorConfig:
 
 
 class ParallelCollectorTrainer(Trainer):
-    """The Trainer (replications/trainer.py) for parallel collection: a learner agent, a sharded
+    """The Trainer (harness/trainer.py) for parallel collection: a learner agent, a sharded
     replay and ``a`` collector processes. ``make_env(seed)`` and ``make_policy(collector_id)``
     must be picklable (module-level functions or functools.partial of them): they run in the
     collectors. ``policy_state(agent)`` is what gets broadcast; ``make_policy``'s object must

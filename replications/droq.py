@@ -1,4 +1,5 @@
-"""Seed 001 (regularized SAC, with DroQ) on MuJoCo and on a driving task: protocols/droq.toml.
+"""Wattanawong & Mo 2022 (regularized SAC, with DroQ) on MuJoCo and on a driving task:
+protocols/droq.toml; sources in docs/references/droq.md.
 
 Every arm is a delta on one SAC config (agents/sac.py). What a task's ``env.suite`` decides is
 the trainer: MuJoCo tasks run the standard off-policy trainer (one env, UTD = critic updates per
@@ -7,7 +8,8 @@ UTD = ``agent.update`` calls per collection round of a transitions, the study's 
 agent's own ``utd`` moves into the trainer's schedule and the agent takes one step per call.
 
 ``run.utd_schedule`` (``[[env_steps_from, utd], ...]``) replaces the fixed UTD on either trainer:
-the study's proposal of high UTD early and low UTD late (seed 001 §5.3).
+the study's proposal of high UTD early and low UTD late (Wattanawong & Mo 2022 §5.3, Fig. 8;
+docs/references/droq.md#study-claims).
 
 Both trainers report their cost in done.json (``final_figures``): wall time split into
 collection, updates and evaluation, updates per second, parameter counts and peak memory, which
@@ -38,7 +40,7 @@ from harness.seeding import seed_stream
 from protocols.settings import RunSettings
 
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
-"""The ci control (replications/control.py): lr 0, and no gradient steps, which could not move
+"""The ci control (replicate/lr0_control.py): lr 0, and no gradient steps, which could not move
 the policy anyway (driving: warm-up to the budget, so collectors act at random throughout)."""
 
 SUITES = ("mujoco", "driving")

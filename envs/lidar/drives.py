@@ -84,7 +84,7 @@ def _car_box_points(voxel_size: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """Knobs of the procedural street and scanner (lidar.md §3.1)."""
+    """Knobs of the procedural street and scanner (docs/references/lidar.md#generator)."""
 
     n_frames: int = 200  # frames at 10 Hz (the thesis' mean episode is about 200 steps)
     voxel_size: float = 0.8  # rasterise at the env's voxel size
@@ -257,7 +257,7 @@ def cached_drive(seed: int, cfg: SceneConfig, name: str = "", cache_dir: Path | 
 
 
 def drive_stats(drive: Drive, cutout: np.ndarray | None = None) -> dict[str, float]:
-    """Occupied/free/unknown fractions (lidar.md §3.2) of a GT cutout or the whole grid."""
+    """Occupied/free/unknown fractions (docs/references/lidar.md#statistics) of a GT cutout or the whole grid."""
     g = drive.gt if cutout is None else cutout
     n = g.size
     occ, free = float((g > 0).sum()) / n, float((g < 0).sum()) / n

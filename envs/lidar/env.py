@@ -1,4 +1,5 @@
-"""LidarEnv: lidar-gym's Train environment (lidar.md §1.4-1.5) with the gymnasium 1.x API.
+"""LidarEnv: lidar-gym's Train environment (docs/references/lidar.md#measurement and #step-reward)
+with the gymnasium 1.x API.
 
 At step k the rays of the action are fired from pose k, the action's map is scored against the GT
 cutout at pose k-1 (the pose of the last observation), and the observation is the accumulated

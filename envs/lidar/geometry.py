@@ -15,7 +15,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class LidarSpec:
-    """One lidar-gym environment size (lidar.md §1.1)."""
+    """One lidar-gym environment size (docs/references/lidar.md#environments)."""
 
     name: str
     cutout: tuple[int, int, int]  # voxels (x forward, y left, z up)
@@ -37,7 +37,7 @@ class LidarSpec:
 
 
 TOY = LidarSpec("toy", (80, 80, 8), 0.8, (120.0, 90.0), (40, 30), 15)
-# lidar-gym's LidarSmallv0 fires 100 rays; the thesis table and README say 50 (papers.md §7.1).
+# lidar-gym's LidarSmallv0 fires 100 rays; the thesis table and README say 50 (docs/references/lidar.md#environments).
 SMALL = LidarSpec("small", (160, 160, 16), 0.4, (120.0, 90.0), (120, 90), 100)
 LARGE = LidarSpec("large", (320, 320, 32), 0.2, (120.0, 90.0), (160, 120), 200)
 SPECS = {"toy": TOY, "small": SMALL, "large": LARGE}

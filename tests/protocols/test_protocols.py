@@ -28,7 +28,8 @@ def test_drqv2_expected_file_is_what_the_curves_give():
 
 
 def test_drqv2_numbers_match_the_published_summary():
-    # papers.md §3.3, derived from the same curves: cartpole_swingup 626±254 at 100k, 846±17 at 500k
+    # docs/references/drqv2.md#official-curves, derived from the same curves:
+    # cartpole_swingup 626±254 at 100k, 846±17 at 500k
     p = protocols.load_paper("drqv2")
     by_id = {c.id: c for c in p.checks}
     c = by_id["drqv2/cartpole_swingup/return@100k"]

@@ -73,8 +73,6 @@ def test_no_file_but_python_cites_unshipped_notes():
     assert not bad, "cite docs/references/<paper>.md instead of the unshipped notes:\n" + "\n".join(bad)
 
 
-@pytest.mark.skip(reason="enabled after the issue-15 code merge (the Python code is being moved; "
-                         "PY_CITATIONS.txt lists the lines and their replacements)")
 def test_python_files_cite_no_unshipped_notes():
     bad = offending_lines(scanned(py=True))
     assert not bad, "cite docs/references/<paper>.md instead of the unshipped notes:\n" + "\n".join(bad)

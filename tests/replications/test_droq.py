@@ -1,4 +1,4 @@
-"""Seed 001 / DroQ replication: protocol overrides, the UTD schedule end to end, CLI smoke runs on
+"""Wattanawong & Mo 2022 / DroQ replication: protocol overrides, the UTD schedule end to end, CLI smoke runs on
 both trainers (MuJoCo and driving with a = 3 collectors), the CARLA task's one-line failure, and
 the ci check failing at learning rate 0. Penalties and spectral norm are tested in test_sac.py."""
 
