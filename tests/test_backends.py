@@ -155,9 +155,10 @@ def test_interrupted_local_sweep_resumes(tmp_path: Path) -> None:
     parent = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
     jobs = _sweep(tmp_path, specs)
     ckpts = [Path(job.run_dir) / "checkpoint.pt" for job in jobs]
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 180  # a loaded 2-core machine can take a minute to start the pool
     while not all(c.exists() for c in ckpts) and time.monotonic() < deadline:
         time.sleep(0.1)
+    assert all(c.exists() for c in ckpts), "the runs never started: nothing to interrupt"
     parent.send_signal(signal.SIGINT)
     _, err = parent.communicate(timeout=30)
     assert parent.returncode != 0 and "KeyboardInterrupt" in err
