@@ -11,6 +11,7 @@ BENCHMARKS = {
     "redq-update": "benchmarks.redq_update",
     "drq-update": "benchmarks.drq_update",
     "verdicts": "benchmarks.verdicts",
+    "gpu": "benchmarks.gpu",
 }
 
 
