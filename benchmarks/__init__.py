@@ -18,6 +18,7 @@ BENCHMARKS = {
     "drq-update": "benchmarks.drq_update",
     "verdicts": "benchmarks.verdicts",
     "lidar_env": "benchmarks.lidar_env",
+    "gpu": "benchmarks.gpu",
 }
 
 
