@@ -64,12 +64,32 @@ def evaluation_frames(budget: int, every: int, action_repeat: int) -> list[int]:
     return frames
 
 
+def gate_frames(spec, frames: list[int]) -> list[int]:
+    """The evaluations of ``frames`` that the ci checks reading ``spec``'s arm and task use (every
+    one for a check that is not read at named frames, such as steps to threshold), and the last.
+    An untouched agent's evaluation depends only on its index, so the others would be identical
+    work that no check reads."""
+    checks = [c for c in PAPERS[spec.paper].protocol().checks
+              if "ci" in c.tiers and c.task == spec.task and spec.arm in (c.arm, c.other_arm)]
+    keep = {frames[-1]}
+    for c in checks:
+        if not protocols.reads_frames(c.metric, c.kind):
+            return frames
+        start, at = protocols.metric_span(c.metric)
+        if start is None:
+            keep.add(min(frames, key=lambda f: (abs(f - at), f)))  # the report's nearest evaluation
+        else:
+            keep.update(f for f in frames if start <= f <= at)
+    return [f for f in frames if f in keep]
+
+
 def evaluate_untouched(spec, quiet: bool = True) -> str:
     """A learning-disabled off-policy run, evaluations only: with lr 0 and no gradient step
     (``seed_frames`` = budget) the agent never changes, and the off-policy trainer evaluates on
     its own env seeded by the evaluation index, so collecting the budget's random steps cannot
     change one evaluation. Writes the run directory the runner would (manifest, eval.csv,
-    done.json) for the cost of the evaluations; ``test_control`` pins it equal to a full run."""
+    done.json) with the evaluations the ci checks read (``gate_frames``), for the cost of those
+    evaluations; ``test_lr0_control`` pins them equal to a full run's."""
     run_dir = Path(spec.run_dir)
     done = runner.read_done(run_dir)
     if done is not None and done.get("status") == "ok":
@@ -83,7 +103,10 @@ def evaluate_untouched(spec, quiet: bool = True) -> str:
     log = runner.CsvLog(run_dir / "eval.csv", runner.EVAL_COLUMNS)
     t0 = time.time()
     frames = evaluation_frames(spec.budget, RunSettings.of(spec.settings).eval_every_frames, ar)
+    needed = set(gate_frames(spec, frames))
     for i, f in enumerate(frames):
+        if f not in needed:
+            continue
         trainer.env_steps, trainer.agent_steps, trainer.evaluations = f, f // ar, i
         log.write({"env_steps": f, "agent_steps": f // ar, "updates": 0, **trainer.evaluate(),
                    "wall_s": time.time() - t0})
@@ -94,7 +117,7 @@ def evaluate_untouched(spec, quiet: bool = True) -> str:
         "agent_steps": frames[-1] // ar, "updates": 0, "action_repeat": ar,
         "control": "evaluations only (learning disabled; collection cannot change them)"})
     if not quiet:
-        print(f"{spec.key}: control evaluated {len(frames)} times", file=sys.stderr)
+        print(f"{spec.key}: control evaluated {len(needed)} of {len(frames)} times", file=sys.stderr)
     return "ok"
 
 

@@ -48,8 +48,10 @@ def test_the_evaluation_only_control_writes_what_a_full_lr0_run_writes(tmp_path)
     assert control._runs_evaluations_only(quick)
     assert control.evaluate_untouched(quick) == "ok"
     full, fast = eval_rows(spec.run_dir), eval_rows(quick.run_dir)
-    assert [r["env_steps"] for r in full] == [r["env_steps"] for r in fast] == ["0", "1000", "2000", "2400"]
-    assert [r["return_mean"] for r in full] == [r["return_mean"] for r in fast]
+    assert [r["env_steps"] for r in full] == ["0", "1000", "2000", "2400"]
+    assert [r["env_steps"] for r in fast] == ["2400"]  # the gate (return@100k) reads the evaluation nearest 100k
+    by_frames = {r["env_steps"]: r for r in full}
+    assert all(r == by_frames[r["env_steps"]] for r in fast)
     assert control.evaluation_frames(100_000, 20_000, 8) == [0, 20_000, 40_000, 60_000, 80_000, 100_000]
     assert control.evaluation_frames(1000, 300, 8) == [0, 304, 600, 904, 1000]
 
@@ -57,3 +59,22 @@ def test_the_evaluation_only_control_writes_what_a_full_lr0_run_writes(tmp_path)
 def test_the_control_runs_only_the_arms_its_gates_read():
     runs = control.control_runs("lidar", "unused")
     assert runs and {r.spec.arm for r in runs} == {"random"}
+
+
+def test_the_control_evaluates_what_the_gates_read(tmp_path, monkeypatch):
+    """Only the evaluations a ci check reads (and the last); every one where a check is not read
+    at named frames (steps to threshold)."""
+    frames = control.evaluation_frames(100_000, 10_000, 8)
+    drqv2 = control.control_runs("drqv2", str(tmp_path))[0].spec  # return@100000
+    assert control.gate_frames(drqv2, frames) == [100_000]
+    for paper in ("drq", "rad"):  # return@80000..100000, a window's mean
+        spec = control.control_runs(paper, str(tmp_path))[0].spec
+        assert control.gate_frames(spec, frames) == [80_000, 90_000, 100_000]
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    steps = SimpleNamespace(tiers=("ci",), task=drqv2.task, arm="drqv2", other_arm=None,
+                            kind="steps_to_threshold", metric="steps_to_threshold@500")
+    paper = SimpleNamespace(protocol=lambda: SimpleNamespace(checks=[steps]))
+    monkeypatch.setitem(control.PAPERS, "toy", paper)
+    assert control.gate_frames(replace(drqv2, paper="toy"), frames) == frames
