@@ -140,6 +140,15 @@ class Protocol:
     path: Path
     sha256: str
     band_rule: str = ""
+    substitution_tasks: tuple[tuple[str, ...] | None, ...] = ()
+    """Per substitution, the tasks it concerns (None: the whole paper); a protocol file writes a
+    task-specific one as ``{ text = "...", tasks = [...] }``."""
+
+    def substitutions_for(self, tasks) -> list[str]:
+        """The substitutions that concern a sweep of ``tasks``: the paper-wide ones and those
+        naming one of them."""
+        scopes = self.substitution_tasks or (None,) * len(self.substitutions)
+        return [t for t, only in zip(self.substitutions, scopes) if only is None or set(only) & set(tasks)]
 
     def resolve(self, tier: str, arm: str, task: str) -> Settings:
         """The settings of one run: base <- preset <- task <- arm <- arm x task <- tier."""
@@ -405,14 +414,33 @@ def load(path: str | Path) -> Protocol:
             other_arm=other, note=cr.get("note", str, ""),
         ))
 
+    subs = _substitutions(paper, tasks)
     return Protocol(
         name=paper.get("name", str), title=paper.get("title", str), citation=paper.get("citation", str),
         trainer=paper.get("trainer", str, "offpolicy"), agent=paper.get("agent", str),
         env=paper.get("env", str), base=settings, presets=presets, tasks=tasks, arms=arms,
-        tiers=tiers, checks=tuple(checks), substitutions=tuple(paper.get("substitutions", list, [])),
+        tiers=tiers, checks=tuple(checks), substitutions=tuple(t for t, _ in subs),
         path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
-        band_rule=paper.get("band_rule", str, ""),
+        band_rule=paper.get("band_rule", str, ""), substitution_tasks=tuple(only for _, only in subs),
     )
+
+
+def _substitutions(paper: "_Reader", tasks: dict) -> list[tuple[str, tuple[str, ...] | None]]:
+    """``paper.substitutions``: strings (the whole paper) or ``{ text, tasks }`` tables."""
+    out = []
+    for i, item in enumerate(paper.get("substitutions", list, [])):
+        if isinstance(item, str):
+            out.append((item, None))
+            continue
+        r = _Reader(paper.file, item if isinstance(item, dict) else {}, paper._key(f"substitutions[{i}]"))
+        if not isinstance(item, dict):
+            r.fail("", f"expected a string or a table, got {item!r}")
+        named = tuple(r.get("tasks", list))
+        unknown = [t for t in named if t not in tasks]
+        if unknown:
+            r.fail("tasks", f"unknown task(s) {', '.join(map(str, unknown))}")
+        out.append((r.get("text", str), named))
+    return out
 
 
 def available() -> list[str]:
