@@ -56,12 +56,22 @@ def _probe(spec: RunSpec) -> tuple[int, int, tuple]:
     return dims
 
 
+class REDQTrainer(OffPolicyTrainer):
+    """The standard off-policy trainer, plus its cost figures (parameters, peak RSS) in done.json,
+    as DroQ's trainer gives them, so the report's cost table has no gaps."""
+
+    def final_figures(self) -> dict:
+        from replications.droq import cost_figures
+
+        return cost_figures(self, self.agent)
+
+
 def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
     cfg = agent_config(spec)
     obs_dim, action_dim, bounds = _probe(spec)
     agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
-    return OffPolicyTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
+    return REDQTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
                             spec.settings["run"], spec.seed, replay_device)
 
 
