@@ -39,7 +39,14 @@ def iqm(x: ArrayLike, axis: int | None = None) -> np.ndarray | float:
     return scipy.stats.trim_mean(np.asarray(x, dtype=float), proportiontocut=0.25, axis=axis)
 
 
+def optimality_gap(x: ArrayLike, axis: int | None = None, gamma: float = 1.0) -> np.ndarray | float:
+    """rliable's optimality gap: the mean shortfall below ``gamma`` (1 = the paper's value on
+    scores normalized by it); runs above it count 0, so lower is better."""
+    return np.mean(np.maximum(gamma - np.asarray(x, dtype=float), 0.0), axis=axis)
+
+
 _AGGREGATES: dict[str, Statistic] = {"mean": mean, "median": median, "iqm": iqm}
+_VECTORISED = (*_AGGREGATES.values(), optimality_gap)
 
 
 def aggregate(name: str) -> Statistic:
@@ -56,7 +63,7 @@ def _statistic(statistic: str | Statistic) -> Statistic:
 
 def _apply_rows(statistic: Statistic, samples: np.ndarray) -> np.ndarray:
     """Statistic of each bootstrap row: vectorised for ours, a loop for a caller's plain function."""
-    if statistic in _AGGREGATES.values():
+    if statistic in _VECTORISED:
         return np.asarray(statistic(samples, axis=-1), dtype=float)
     return np.array([float(statistic(row)) for row in samples])
 

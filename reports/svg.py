@@ -1,28 +1,49 @@
-"""Small standalone SVG learning-curve charts for report.md, written by hand.
+"""Standalone SVG charts for the report, written by hand from our CSVs (no plotting library).
 
-No plotting library: the charts must render anywhere a markdown viewer shows an image, stay a few
-kilobytes, and come out byte-identical for identical data so reports diff cleanly.
+The charts must render anywhere a markdown viewer or a browser shows an image, stay small, and come
+out byte-identical for identical data so reports diff cleanly. Three kinds:
+
+- :func:`chart_svg`: one task's learning curves, every arm in one chart: every seed thin, the mean
+  of the seeds the checks read bold with its 95% interval band, the official per-seed curves grey
+  behind where they ship, and each check's reference where it applies (a marker with its band at
+  the check's budget, a threshold line for an at-least gate, a vertical band and medians for a
+  steps-to-threshold check). Diverged seeds are drawn to their end and marked with a cross.
+- :func:`interval_estimates_svg`: rliable-style interval estimates (IQM, mean, optimality gap).
+- :func:`performance_profile_svg`: the fraction of runs above each normalized score.
+
+:func:`learning_curve_svg` is the older one-arm entry point, kept for its callers.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from xml.sax.saxutils import escape
 
 import numpy as np
+import scipy.stats
 from numpy.typing import ArrayLike
 
 from reports.stats import mean_curve
 
 Series = tuple[str, ArrayLike, ArrayLike]
 
-SEED_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c")
+ARM_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c")
+SEED_COLOURS = ARM_COLOURS  # kept for callers of the one-arm chart
 MEAN_COLOUR = "#111111"
 REFERENCE_COLOUR = "#c44e52"
 BAND_COLOUR = "#c44e52"
+OFFICIAL_COLOUR = "#a0a0a0"
+OFFICIAL_MEAN_COLOUR = "#6e6e6e"
+THRESHOLD_COLOUR = "#b2182b"
+DIVERGED_COLOUR = "#b2182b"
+COUNTED = ("ok", "diverged")
+"""Run statuses whose seeds a check reads (a diverged one at its last finite evaluation)."""
 
 
+# ----------------------------------------------------------------------------- numbers
 def format_steps(x: float) -> str:
     """Env steps as people write them: 0, 500, 2.5k, 100k, 1M, 2.5M."""
     if not math.isfinite(x):
@@ -69,6 +90,422 @@ def _finite(xs: ArrayLike, ys: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return x[keep][order], y[keep][order]
 
 
+def shade(colour: str, i: int, n: int) -> str:
+    """The i-th of n seed shades of an arm's colour: mixed with white from 0% to 45%."""
+    t = 0.45 * i / max(n - 1, 1)
+    rgb = [int(colour[k:k + 2], 16) for k in (1, 3, 5)]
+    return "#" + "".join(f"{round(c + (255 - c) * t):02x}" for c in rgb)
+
+
+def mean_band(curves: Sequence[tuple[ArrayLike, ArrayLike, bool]], x_end: float | None = None,
+              confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(x, mean, lo, hi) over seeds: a Student-t interval at each step every seed covers.
+
+    Each curve is (env_steps, returns, carried): a carried curve (a diverged seed) keeps its last
+    finite value to ``x_end``, as the checks count it, so one diverged seed neither cuts the mean
+    short nor drops out of it. Seeds off a shared schedule are interpolated, never extrapolated.
+    """
+    cleaned = []
+    for xs, ys, carried in curves:
+        x, y = _finite(xs, ys)
+        if x.size:
+            if carried and x_end is not None and x_end > x[-1]:
+                x, y = np.append(x, x_end), np.append(y, y[-1])
+            cleaned.append((x, y))
+    if not cleaned:
+        empty = np.zeros(0)
+        return empty, empty, empty, empty
+    grid, m = mean_curve(cleaned)
+    if not grid.size:
+        return grid, m, m, m
+    vals = np.array([np.interp(grid, x, y) for x, y in cleaned])
+    n = vals.shape[0]
+    if n < 2:
+        return grid, m, m.copy(), m.copy()
+    half = scipy.stats.t.ppf(0.5 + confidence / 2, n - 1) * vals.std(axis=0, ddof=1) / math.sqrt(n)
+    return grid, m, m - half, m + half
+
+
+# ----------------------------------------------------------------------------- chart content
+@dataclass
+class SeedCurve:
+    seed: int | str
+    x: ArrayLike
+    y: ArrayLike
+    status: str = "ok"
+    """ok | diverged | failed | running: only ok and diverged seeds enter the mean (as in the checks)."""
+    label: str = ""
+
+
+@dataclass
+class ArmCurves:
+    name: str
+    seeds: list[SeedCurve]
+    mean: bool = True
+
+
+@dataclass
+class Official:
+    """Published per-seed curves, drawn grey behind ours."""
+    label: str
+    curves: list[tuple[ArrayLike, ArrayLike]]
+
+
+@dataclass
+class PointRef:
+    """A value or at-least check read at ``x`` (or the mean over ``x_start``..``x``): the expected
+    value with its band, and ours with its interval."""
+    check: str
+    arm: str
+    x: float
+    value: float | None
+    band: tuple[float, float] | None = None
+    observed: tuple[float, float, float] | None = None
+    x_start: float | None = None
+
+
+@dataclass
+class Threshold:
+    """An at-least gate's threshold (or a steps check's return threshold): a horizontal line."""
+    check: str
+    arm: str
+    y: float
+    label: str
+
+
+@dataclass
+class StepsRef:
+    """A steps-to-threshold check: the band of env steps (vertical), the paper's median and ours."""
+    check: str
+    arm: str
+    band: tuple[float, float] | None
+    paper: float | None
+    ours: float | None
+    censored: bool = False
+    budget: float | None = None
+
+
+@dataclass
+class Chart:
+    title: str
+    arms: list[ArmCurves]
+    official: list[Official] = field(default_factory=list)
+    points: list[PointRef] = field(default_factory=list)
+    thresholds: list[Threshold] = field(default_factory=list)
+    steps: list[StepsRef] = field(default_factory=list)
+    x_label: str = "env steps (frames)"
+    y_label: str = "episode return"
+    x_max: float | None = None
+    """At least this much x range (the sweep's budget), so a run that stopped early shows how far."""
+    width: int = 640
+    height: int = 330
+    legend: bool = True
+
+
+# ----------------------------------------------------------------------------- frame
+class _Frame:
+    """Ranges, pixel transforms, axes and ticks of one plot area."""
+
+    def __init__(self, x_rng, y_rng, left, top, plot_w, plot_h):
+        (self.x_lo, self.x_hi), (self.y_lo, self.y_hi) = x_rng, y_rng
+        self.left, self.top, self.w, self.h = left, top, plot_w, plot_h
+
+    def px(self, x: float) -> float:
+        return self.left + (x - self.x_lo) / (self.x_hi - self.x_lo) * self.w
+
+    def py(self, y: float) -> float:
+        return self.top + (1.0 - (y - self.y_lo) / (self.y_hi - self.y_lo)) * self.h
+
+    def points(self, x, y) -> str:
+        return " ".join(f"{self.px(a):.1f},{self.py(b):.1f}" for a, b in zip(x, y))
+
+    def axes(self, x_label: str, y_label: str, x_fmt=format_steps, y_fmt=format_value) -> list[str]:
+        L, T, W, H = self.left, self.top, self.w, self.h
+        out = [f'<path class="axes" d="M{L:.1f},{T:.1f} V{T + H:.1f} H{L + W:.1f}" stroke="#333" fill="none" stroke-width="1"/>']
+        for t in nice_ticks(self.x_lo, self.x_hi, count=3 if W < 300 else 5):
+            x = self.px(t)
+            out.append(f'<line x1="{x:.1f}" y1="{T + H:.1f}" x2="{x:.1f}" y2="{T + H + 3:.1f}" stroke="#333"/>')
+            out.append(f'<text class="xtick" x="{x:.1f}" y="{T + H + 12:.1f}" text-anchor="middle">{x_fmt(t)}</text>')
+        for t in nice_ticks(self.y_lo, self.y_hi, count=4 if H < 150 else 5):
+            y = self.py(t)
+            out.append(f'<line x1="{L - 3:.1f}" y1="{y:.1f}" x2="{L:.1f}" y2="{y:.1f}" stroke="#333"/>')
+            out.append(f'<line class="grid" x1="{L:.1f}" y1="{y:.1f}" x2="{L + W:.1f}" y2="{y:.1f}" stroke="#eee"/>')
+            out.append(f'<text class="ytick" x="{L - 5:.1f}" y="{y + 3:.1f}" text-anchor="end">{y_fmt(t)}</text>')
+        out.append(f'<text class="xlabel" x="{L + W / 2:.1f}" y="{T + H + 25:.1f}" text-anchor="middle" fill="#333">'
+                   f'{escape(x_label)}</text>')
+        cx, cy = L - 36, T + H / 2
+        out.append(f'<text class="ylabel" x="{cx:.1f}" y="{cy:.1f}" text-anchor="middle" fill="#333" '
+                   f'transform="rotate(-90 {cx:.1f} {cy:.1f})">{escape(y_label)}</text>')
+        return out
+
+
+def _range(values: list[float], lo_floor: float | None = None) -> tuple[float, float]:
+    """[lo, hi] covering ``values`` with 5% padding; one value or all equal get a visible span."""
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return (0.0, 1.0)
+    lo, hi = min(vals), max(vals)
+    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+        half = max(1.0, 0.1 * abs(hi))
+        lo, hi = lo - half, hi + half
+    pad = 0.05 * (hi - lo)
+    lo, hi = lo - pad, hi + pad
+    if lo_floor is not None:
+        lo = max(lo, lo_floor) if min(vals) >= lo_floor else lo
+    return lo, hi
+
+
+def _uid(*parts: object) -> str:
+    return "c" + hashlib.sha1(repr(parts).encode()).hexdigest()[:10]
+
+
+def _open_svg(width: int, height: int, title: str) -> list[str]:
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+           f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="10">',
+           f'<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>']
+    if title:
+        out.append(f'<title>{escape(title)}</title>')
+        out.append(f'<text class="title" x="{width / 2:.1f}" y="14" text-anchor="middle" font-size="12">{escape(title)}</text>')
+    return out
+
+
+# ----------------------------------------------------------------------------- the learning chart
+def _prepared(chart: Chart):
+    """Per arm: (colour, seeds as finite arrays, mean band) and the data's x end."""
+    x_end = max([float(np.max(np.asarray(s.x, dtype=float))) for a in chart.arms for s in a.seeds
+                 if np.asarray(s.x).size and np.isfinite(np.asarray(s.x, dtype=float)).any()] or [0.0])
+    arms = []
+    for i, arm in enumerate(chart.arms):
+        colour = ARM_COLOURS[i % len(ARM_COLOURS)]
+        seeds = [(s, *_finite(s.x, s.y)) for s in arm.seeds]
+        counted = [(x, y, s.status == "diverged") for s, x, y in seeds if s.status in COUNTED]
+        band = mean_band(counted, x_end) if arm.mean and len(counted) > 1 else None
+        arms.append((arm, colour, seeds, band))
+    return arms, x_end
+
+
+def _ranges(chart: Chart, arms, x_end: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    xs = [0.0, x_end, chart.x_max or 0.0]
+    xs += [p.x for p in chart.points] + [v for s in chart.steps for v in (s.band or ()) + (s.paper, s.ours)
+                                         if v is not None and math.isfinite(v)]
+    x_lo, x_hi = min(xs), max(xs)
+    if x_hi <= x_lo:
+        x_hi = x_lo + 1.0
+    ys: list[float] = []
+    for _, _, seeds, band in arms:
+        ys += [float(v) for _, _, y in seeds for v in y]
+        if band is not None and band[0].size:
+            ys += [float(band[2].min()), float(band[3].max())]
+    for off in chart.official:
+        for x, y in off.curves:
+            xa, ya = _finite(x, y)
+            ys += [float(v) for v in ya[(xa >= x_lo) & (xa <= x_hi)]]
+    for p in chart.points:
+        ys += [v for v in (p.value, *(p.band or ()), *(p.observed or ())) if v is not None]
+    ys += [t.y for t in chart.thresholds]
+    return (x_lo, x_hi), _range(ys)
+
+
+def _draw_official(f: _Frame, chart: Chart) -> list[str]:
+    out = []
+    for off in chart.official:
+        curves = [_finite(x, y) for x, y in off.curves]
+        for x, y in curves:
+            if x.size > 1:
+                out.append(f'<polyline class="official" points="{f.points(x, y)}" fill="none" stroke="{OFFICIAL_COLOUR}" '
+                           f'stroke-width="0.7" stroke-opacity="0.7"><title>{escape(off.label)}</title></polyline>')
+        gx, gy = mean_curve(curves)
+        if gx.size > 1:
+            out.append(f'<polyline class="official-mean" points="{f.points(gx, gy)}" fill="none" '
+                       f'stroke="{OFFICIAL_MEAN_COLOUR}" stroke-width="1.6" stroke-dasharray="5 2">'
+                       f'<title>{escape(off.label)}: mean</title></polyline>')
+    return out
+
+
+def _draw_arm(f: _Frame, arm: ArmCurves, colour: str, seeds, band, x_end: float) -> list[str]:
+    out = []
+    if band is not None and band[0].size:
+        x, _, lo, hi = band
+        poly = f.points(np.concatenate([x, x[::-1]]), np.concatenate([hi, lo[::-1]]))
+        out.append(f'<polygon class="mean-band" points="{poly}" fill="{colour}" fill-opacity="0.18" stroke="none">'
+                   f'<title>{escape(arm.name)}: 95% interval of the mean</title></polygon>')
+    for i, (s, x, y) in enumerate(seeds):
+        if not x.size:
+            continue
+        c = shade(colour, i, len(seeds))
+        label = escape(s.label or f"{arm.name} seed {s.seed}" + ("" if s.status == "ok" else f" ({s.status})"))
+        dash = "" if s.status in COUNTED else ' stroke-dasharray="2 2"'
+        if x.size == 1:
+            out.append(f'<circle class="seed" cx="{f.px(x[0]):.1f}" cy="{f.py(y[0]):.1f}" r="2.5" fill="{c}">'
+                       f'<title>{label}</title></circle>')
+        else:
+            out.append(f'<polyline class="seed" points="{f.points(x, y)}" fill="none" stroke="{c}" '
+                       f'stroke-width="0.9" stroke-opacity="0.85"{dash}><title>{label}</title></polyline>')
+        if s.status == "diverged":
+            cx, cy = f.px(x[-1]), f.py(y[-1])
+            if x_end > x[-1]:
+                out.append(f'<line class="carried" x1="{cx:.1f}" y1="{cy:.1f}" x2="{f.px(x_end):.1f}" y2="{cy:.1f}" '
+                           f'stroke="{c}" stroke-width="0.8" stroke-dasharray="1 2"/>')
+            out.append(f'<path class="diverged" d="M{cx - 4:.1f},{cy - 4:.1f} L{cx + 4:.1f},{cy + 4:.1f} '
+                       f'M{cx - 4:.1f},{cy + 4:.1f} L{cx + 4:.1f},{cy - 4:.1f}" stroke="{DIVERGED_COLOUR}" stroke-width="1.8">'
+                       f'<title>{label} at {format_steps(x[-1])} env steps</title></path>')
+    if band is not None and band[0].size:
+        x, m = band[0], band[1]
+        n = sum(1 for s, _, _ in seeds if s.status in COUNTED)
+        if x.size == 1:
+            out.append(f'<circle class="mean" cx="{f.px(x[0]):.1f}" cy="{f.py(m[0]):.1f}" r="3.5" fill="{colour}"/>')
+        else:
+            out.append(f'<polyline class="mean" points="{f.points(x, m)}" fill="none" stroke="{colour}" '
+                       f'stroke-width="2.4"><title>{escape(arm.name)}: mean of {n} seeds</title></polyline>')
+    return out
+
+
+def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
+    out = []
+    bottom = f.top + f.h
+    for s in chart.steps:
+        c = colours.get(s.arm, MEAN_COLOUR)
+        if s.band is not None and all(math.isfinite(v) for v in s.band):
+            x0, x1 = f.px(max(min(s.band), f.x_lo)), f.px(min(max(s.band), f.x_hi))
+            out.append(f'<rect class="xband" x="{x0:.1f}" y="{f.top:.1f}" width="{max(x1 - x0, 1.0):.1f}" height="{f.h:.1f}" '
+                       f'fill="{c}" fill-opacity="0.10" stroke="{c}" stroke-opacity="0.4" stroke-dasharray="3 2">'
+                       f'<title>{escape(s.check)}: band of env steps [{format_steps(min(s.band))}, '
+                       f'{format_steps(max(s.band))}]</title></rect>')
+        for cls, x, stroke, dash, what in (("xmark paper", s.paper, "#222", "4 2", "the paper's median"),
+                                           ("xmark ours", s.ours, c, "1.5 1.5" if s.censored else "", "our median")):
+            if x is None or not math.isfinite(x):
+                continue
+            xx = f.px(min(x, f.x_hi))
+            shown = f">{format_steps(s.budget or x)}" if cls.endswith("ours") and s.censored else format_steps(x)
+            dash_attr = f' stroke-dasharray="{dash}"' if dash else ""
+            out.append(f'<line class="{cls}" x1="{xx:.1f}" y1="{f.top:.1f}" x2="{xx:.1f}" y2="{bottom:.1f}" stroke="{stroke}" '
+                       f'stroke-width="1.4"{dash_attr}><title>{escape(s.check)}: {what} {shown}</title></line>')
+            anchor = "end" if xx > f.left + f.w - 40 else "start"
+            dy = 10 if cls.endswith("paper") else 20
+            out.append(f'<text class="xmark-label" x="{xx + (-2 if anchor == "end" else 2):.1f}" y="{f.top + dy:.1f}" '
+                       f'text-anchor="{anchor}" fill="{stroke}" font-size="9">{"paper" if dy == 10 else "ours"} {shown}</text>')
+    for t in chart.thresholds:
+        y = f.py(t.y)
+        out.append(f'<line class="threshold" x1="{f.left:.1f}" y1="{y:.1f}" x2="{f.left + f.w:.1f}" y2="{y:.1f}" '
+                   f'stroke="{THRESHOLD_COLOUR}" stroke-width="1.3" stroke-dasharray="6 3">'
+                   f'<title>{escape(t.check)}: {escape(t.label)}</title></line>')
+        out.append(f'<text class="threshold-label" x="{f.left + f.w - 2:.1f}" y="{y - 3:.1f}" text-anchor="end" '
+                   f'fill="{THRESHOLD_COLOUR}" font-size="9">{escape(t.label)}</text>')
+    for p in chart.points:
+        c = colours.get(p.arm, MEAN_COLOUR)
+        x = f.px(p.x)
+        if p.x_start is not None:
+            y = f.py(p.value) if p.value is not None else None
+            if y is not None:
+                out.append(f'<line class="ref-window" x1="{f.px(p.x_start):.1f}" y1="{y:.1f}" x2="{x:.1f}" y2="{y:.1f}" '
+                           f'stroke="#222" stroke-width="1.2"/>')
+        if p.band is not None and all(math.isfinite(v) for v in p.band):
+            top, bot = f.py(max(p.band)), f.py(min(p.band))
+            out.append(f'<rect class="ref-band" x="{x - 5:.1f}" y="{top:.1f}" width="10" height="{max(bot - top, 1.0):.1f}" '
+                       f'fill="{c}" fill-opacity="0.25" stroke="{c}" stroke-width="0.8">'
+                       f'<title>{escape(p.check)}: band [{format_value(min(p.band))}, {format_value(max(p.band))}]</title></rect>')
+        if p.value is not None and math.isfinite(p.value):
+            y = f.py(p.value)
+            out.append(f'<path class="reference" d="M{x:.1f},{y - 5:.1f} L{x + 5:.1f},{y:.1f} L{x:.1f},{y + 5:.1f} '
+                       f'L{x - 5:.1f},{y:.1f} Z" fill="white" stroke="#222" stroke-width="1.3">'
+                       f'<title>{escape(p.check)}: expected {format_value(p.value)}</title></path>')
+        if p.observed is not None and all(v is not None and math.isfinite(v) for v in p.observed):
+            v, lo, hi = p.observed
+            ox = x + 9
+            out.append(f'<g class="observed"><line x1="{ox:.1f}" y1="{f.py(lo):.1f}" x2="{ox:.1f}" y2="{f.py(hi):.1f}" '
+                       f'stroke="{c}" stroke-width="2"/><circle cx="{ox:.1f}" cy="{f.py(v):.1f}" r="2.8" fill="{c}"/>'
+                       f'<title>{escape(p.check)}: ours {format_value(v)} [{format_value(lo)}, {format_value(hi)}]</title></g>')
+    return out
+
+
+def _legend(chart: Chart, arms, x0: float, y0: float, width: float) -> list[str]:
+    """One block per arm (mean and band; the seeds by number, in their shades; diverged ones
+    crossed), then the official curves and the reference marks present."""
+    out = ['<g class="legend">']
+    y = y0
+    line_h = 12
+
+    def row(swatch: str, text: str, cls: str = "legend-label") -> None:
+        nonlocal y
+        out.append(swatch.format(x=x0, y=y - 3, x2=x0 + 16))
+        out.append(f'<text class="{cls}" x="{x0 + 20:.1f}" y="{y:.1f}">{escape(text)}</text>')
+        y += line_h
+
+    for arm, colour, seeds, band in arms:
+        n = sum(1 for s, _, _ in seeds if s.status in COUNTED)
+        mean_txt = f"{arm.name}: mean of {n} seeds, 95% CI" if band is not None else f"{arm.name}"
+        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{colour}" stroke-width="2.4"/>', mean_txt)
+        per_line = max(1, int((width - 20) // 30))
+        for k in range(0, len(seeds), per_line):
+            chunk = seeds[k:k + per_line]
+            parts = []
+            for j, (s, _, _) in enumerate(chunk):
+                c = shade(colour, k + j, len(seeds))
+                mark = "" if s.status == "ok" else ("\u2020" if s.status == "diverged" else "*")
+                parts.append(f'<tspan class="legend-seed" fill="{c}" data-seed="{escape(str(s.seed))}">'
+                             f'{escape(str(s.label or s.seed))}{mark}</tspan>')
+            lead = "seeds " if k == 0 else ""
+            out.append(f'<text x="{x0 + 20:.1f}" y="{y:.1f}" font-size="9">{lead}{" ".join(parts)}</text>')
+            y += line_h
+    if any(s.status == "diverged" for _, _, seeds, _ in arms for s, _, _ in seeds):
+        row(f'<path d="M{{x}},{{y}} m4,-4 l8,8 m0,-8 l-8,8" stroke="{DIVERGED_COLOUR}" stroke-width="1.6"/>',
+            "\u2020 diverged: counted at its last value")
+    if any(s.status not in COUNTED for _, _, seeds, _ in arms for s, _, _ in seeds):
+        row('<line x1="{x}" y1="{y}" x2="{x2}" y2="{y}" stroke="#777" stroke-dasharray="2 2"/>', "* not read by the checks")
+    for off in chart.official:
+        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{OFFICIAL_COLOUR}" stroke-width="1"/>', off.label,
+            "legend-label legend-official")
+    if chart.points:
+        row('<path d="M{x},{y} m8,-5 l5,5 l-5,5 l-5,-5 z" fill="white" stroke="#222"/>', "expected at a check's budget, band")
+    if any(p.observed for p in chart.points):
+        row('<line x1="{x}" y1="{y}" x2="{x2}" y2="{y}" stroke="#444" stroke-width="0" /><circle cx="{x}" cy="{y}" r="0"/>',
+            "| ours with its 95% interval")
+    if chart.thresholds:
+        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{THRESHOLD_COLOUR}" stroke-dasharray="6 3"/>',
+            "threshold of an at-least gate")
+    if chart.steps:
+        row('<rect x="{x}" y="{y}" width="16" height="7" transform="translate(0,-3.5)" fill="#888" fill-opacity="0.2"/>',
+            "steps band; paper / our median")
+    out.append("</g>")
+    return out
+
+
+def chart_svg(chart: Chart) -> str:
+    """One task's learning curves: see the module docstring for what is drawn."""
+    arms, x_end = _prepared(chart)
+    x_rng, y_rng = _ranges(chart, arms, x_end)
+    legend_right = chart.legend and chart.width >= 480
+    top = 22.0 if chart.title else 10.0
+    left, bottom = 58.0, 34.0
+    right = 190.0 if legend_right else 10.0
+    n_legend = sum(2 + len(a[2]) // 12 for a in arms) + 5
+    below = 0.0 if legend_right or not chart.legend else min(12.0 * n_legend, chart.height * 0.4)
+    f = _Frame(x_rng, y_rng, left, top, chart.width - left - right, chart.height - top - bottom - below)
+    uid = _uid(chart.title, [(a.name, [(s.seed, len(np.asarray(s.x))) for s in a.seeds]) for a in chart.arms], x_rng, y_rng)
+    out = _open_svg(chart.width, chart.height, chart.title)
+    out.append(f'<defs><clipPath id="{uid}"><rect x="{f.left:.1f}" y="{f.top:.1f}" width="{f.w:.1f}" height="{f.h:.1f}"/>'
+               '</clipPath></defs>')
+    out += f.axes(chart.x_label, chart.y_label)
+    if not any(x.size for _, _, seeds, _ in arms for _, x, _ in seeds):
+        out.append(f'<text class="empty" x="{f.left + f.w / 2:.1f}" y="{f.top + f.h / 2:.1f}" text-anchor="middle" '
+                   'fill="#888">no evaluations yet</text>')
+    out.append(f'<g class="data" clip-path="url(#{uid})">')
+    out += _draw_official(f, chart)
+    colours = {}
+    for arm, colour, seeds, band in arms:
+        colours[arm.name] = colour
+        out += _draw_arm(f, arm, colour, seeds, band, x_end)
+    out.append("</g>")
+    out += _draw_refs(f, chart, colours)
+    if chart.legend:
+        if legend_right:
+            out += _legend(chart, arms, chart.width - right + 10, top + 8, right - 14)
+        else:
+            out += _legend(chart, arms, left, chart.height - below + 4, chart.width - left)
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
 def learning_curve_svg(
     series: Sequence[Series],
     reference: float | None = None,
@@ -78,10 +515,11 @@ def learning_curve_svg(
     height: int = 180,
     mean: bool | tuple[ArrayLike, ArrayLike] = True,
 ) -> str:
-    """An SVG document: one thin line per seed, a bold mean, the paper's value dashed, its band shaded.
+    """One arm: a thin line per seed, a bold mean, the paper's value dashed across, its band shaded.
 
     `series` holds (label, env_steps, returns) per seed. `mean` is True to draw the mean over seeds,
-    False for none, or an explicit (env_steps, returns) pair.
+    False for none, or an explicit (env_steps, returns) pair. Kept for its callers: the report
+    draws :func:`chart_svg`, which places each reference at its check's budget.
     """
     curves = [(str(label), *_finite(xs, ys)) for label, xs, ys in series]
     if mean is True:
@@ -90,88 +528,105 @@ def learning_curve_svg(
         mean_xy = None
     else:
         mean_xy = _finite(*mean)
-
-    xs_all = [x for _, x, _ in curves if x.size]
-    ys_all = [y for _, _, y in curves if y.size]
-    if mean_xy is not None and mean_xy[0].size:
-        xs_all.append(mean_xy[0])
-        ys_all.append(mean_xy[1])
-    extra_y = [v for v in ([reference] if reference is not None else []) + list(band or ()) if math.isfinite(v)]
-    x_lo = min((float(x.min()) for x in xs_all), default=0.0)
-    x_hi = max((float(x.max()) for x in xs_all), default=1.0)
-    x_lo = min(x_lo, 0.0)
-    y_vals = [float(y.min()) for y in ys_all] + [float(y.max()) for y in ys_all] + extra_y
-    y_lo, y_hi = (min(y_vals), max(y_vals)) if y_vals else (0.0, 1.0)
-    if x_hi <= x_lo:
-        x_hi = x_lo + 1.0
-    if y_hi <= y_lo:
-        y_lo, y_hi = y_lo - 0.5, y_hi + 0.5
-    pad = 0.05 * (y_hi - y_lo)
-    y_lo, y_hi = y_lo - pad, y_hi + pad
-
-    left, right, top, bottom = 44.0, 8.0, 20.0 if title else 8.0, 22.0
-    plot_w, plot_h = width - left - right, height - top - bottom
-
-    def px(x: float) -> float:
-        return left + (x - x_lo) / (x_hi - x_lo) * plot_w
-
-    def py(y: float) -> float:
-        return top + (1.0 - (y - y_lo) / (y_hi - y_lo)) * plot_h
-
-    def points(x: np.ndarray, y: np.ndarray) -> str:
-        return " ".join(f"{px(a):.1f},{py(b):.1f}" for a, b in zip(x, y))
-
-    out = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
-        f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="9">',
-        f'<rect x="0" y="0" width="{width}" height="{height}" fill="white"/>',
-    ]
-    if title:
-        out.append(f'<title>{escape(title)}</title>')
-        out.append(f'<text x="{width / 2:.1f}" y="13" text-anchor="middle" font-size="11">{escape(title)}</text>')
+    xs = [0.0] + [float(v) for _, x, _ in curves for v in x] + ([float(v) for v in mean_xy[0]] if mean_xy else [])
+    ys = [float(v) for _, _, y in curves for v in y] + ([float(v) for v in mean_xy[1]] if mean_xy else [])
+    ys += [v for v in ([reference] if reference is not None else []) + list(band or ()) if math.isfinite(v)]
+    x_lo, x_hi = min(xs), max(xs)
+    f = _Frame((x_lo, x_hi if x_hi > x_lo else x_lo + 1.0), _range(ys), 50.0, 20.0 if title else 8.0,
+               width - 58.0, height - (20.0 if title else 8.0) - 32.0)
+    out = _open_svg(width, height, title)
     if band is not None and all(math.isfinite(v) for v in band):
-        b_top, b_bot = py(max(band)), py(min(band))
-        out.append(
-            f'<rect class="band" x="{left:.1f}" y="{b_top:.1f}" width="{plot_w:.1f}" '
-            f'height="{b_bot - b_top:.1f}" fill="{BAND_COLOUR}" fill-opacity="0.12"/>'
-        )
-    # axes and ticks
-    out.append(
-        f'<path class="axes" d="M{left:.1f},{top:.1f} V{top + plot_h:.1f} H{left + plot_w:.1f}" '
-        'stroke="#333" fill="none" stroke-width="1"/>'
-    )
-    for t in nice_ticks(x_lo, x_hi, count=3):
-        x = px(t)
-        out.append(f'<line x1="{x:.1f}" y1="{top + plot_h:.1f}" x2="{x:.1f}" y2="{top + plot_h + 3:.1f}" stroke="#333"/>')
-        out.append(f'<text class="xtick" x="{x:.1f}" y="{top + plot_h + 12:.1f}" text-anchor="middle">{format_steps(t)}</text>')
-    for t in nice_ticks(y_lo, y_hi):
-        y = py(t)
-        out.append(f'<line x1="{left - 3:.1f}" y1="{y:.1f}" x2="{left:.1f}" y2="{y:.1f}" stroke="#333"/>')
-        out.append(f'<text class="ytick" x="{left - 5:.1f}" y="{y + 3:.1f}" text-anchor="end">{format_value(t)}</text>')
-    out.append(
-        f'<text x="{left + plot_w:.1f}" y="{height - 2:.1f}" text-anchor="end" fill="#666">env steps</text>'
-    )
-    # data
+        top, bot = f.py(max(band)), f.py(min(band))
+        out.append(f'<rect class="band" x="{f.left:.1f}" y="{top:.1f}" width="{f.w:.1f}" height="{bot - top:.1f}" '
+                   f'fill="{BAND_COLOUR}" fill-opacity="0.12"/>')
+    out += f.axes("env steps (frames)", "return")
     for i, (label, x, y) in enumerate(curves):
-        if not x.size:
-            continue
-        colour = SEED_COLOURS[i % len(SEED_COLOURS)]
-        out.append(
-            f'<polyline class="seed" points="{points(x, y)}" fill="none" stroke="{colour}" '
-            f'stroke-width="0.8" stroke-opacity="0.7"><title>{escape(label)}</title></polyline>'
-        )
+        if x.size:
+            out.append(f'<polyline class="seed" points="{f.points(x, y)}" fill="none" stroke="{SEED_COLOURS[i % 8]}" '
+                       f'stroke-width="0.8" stroke-opacity="0.7"><title>{escape(label)}</title></polyline>')
     if mean_xy is not None and mean_xy[0].size:
-        out.append(
-            f'<polyline class="mean" points="{points(*mean_xy)}" fill="none" stroke="{MEAN_COLOUR}" '
-            'stroke-width="1.8"><title>mean</title></polyline>'
-        )
+        out.append(f'<polyline class="mean" points="{f.points(*mean_xy)}" fill="none" stroke="{MEAN_COLOUR}" '
+                   'stroke-width="1.8"><title>mean</title></polyline>')
     if reference is not None and math.isfinite(reference):
-        y = py(reference)
-        out.append(
-            f'<line class="reference" x1="{left:.1f}" y1="{y:.1f}" x2="{left + plot_w:.1f}" y2="{y:.1f}" '
-            f'stroke="{REFERENCE_COLOUR}" stroke-width="1.2" stroke-dasharray="4 3">'
-            f"<title>{escape(f'paper: {format_value(reference)}')}</title></line>"
-        )
+        y = f.py(reference)
+        out.append(f'<line class="reference" x1="{f.left:.1f}" y1="{y:.1f}" x2="{f.left + f.w:.1f}" y2="{y:.1f}" '
+                   f'stroke="{REFERENCE_COLOUR}" stroke-width="1.2" stroke-dasharray="4 3">'
+                   f"<title>{escape(f'paper: {format_value(reference)}')}</title></line>")
     out.append("</svg>")
     return "\n".join(out) + "\n"
 
+
+# ----------------------------------------------------------------------------- aggregate figures
+AGGREGATE_METRICS = ("IQM", "mean", "optimality gap")
+
+
+def interval_estimates_svg(estimates: Mapping[str, Mapping[str, tuple[float, float, float]]], title: str = "",
+                           metrics: Sequence[str] = AGGREGATE_METRICS, width: int = 640) -> str:
+    """rliable's interval-estimate plot: one panel per metric, one row per arm, the point and its
+    95% stratified-bootstrap interval; 1 (the paper's value) marked on the score panels."""
+    arms = list(estimates)
+    row_h, top, left = 22.0, 26.0 if title else 10.0, 110.0
+    height = int(top + row_h * max(len(arms), 1) + 40)
+    panel_w = (width - left - 10) / len(metrics)
+    out = _open_svg(width, height, title)
+    for k, metric in enumerate(metrics):
+        vals = [v for a in arms for v in estimates[a].get(metric, ()) if v is not None and math.isfinite(v)]
+        lo, hi = _range(vals + ([1.0] if metric != "optimality gap" else [0.0]))
+        x0 = left + k * panel_w + 6
+        f = _Frame((lo, hi), (0.0, 1.0), x0, top, panel_w - 14, row_h * max(len(arms), 1))
+        out.append(f'<g class="panel" data-metric="{escape(metric)}">')
+        out.append(f'<rect x="{f.left:.1f}" y="{f.top:.1f}" width="{f.w:.1f}" height="{f.h:.1f}" fill="#fafafa" stroke="#ccc"/>')
+        for t in nice_ticks(lo, hi, count=3):
+            x = f.px(t)
+            out.append(f'<text class="xtick" x="{x:.1f}" y="{f.top + f.h + 12:.1f}" text-anchor="middle">{t:g}</text>')
+        ref = 1.0 if metric != "optimality gap" else 0.0
+        if lo <= ref <= hi:
+            out.append(f'<line class="paper-line" x1="{f.px(ref):.1f}" y1="{f.top:.1f}" x2="{f.px(ref):.1f}" '
+                       f'y2="{f.top + f.h:.1f}" stroke="#222" stroke-dasharray="3 2"/>')
+        out.append(f'<text class="xlabel" x="{f.left + f.w / 2:.1f}" y="{f.top + f.h + 26:.1f}" text-anchor="middle">'
+                   f'{escape(metric)}</text>')
+        for i, arm in enumerate(arms):
+            est = estimates[arm].get(metric)
+            y = f.top + row_h * (i + 0.5)
+            colour = ARM_COLOURS[i % len(ARM_COLOURS)]
+            if est is None or not all(v is not None and math.isfinite(v) for v in est):
+                continue
+            p, a, b = est
+            out.append(f'<rect class="ci" x="{f.px(a):.1f}" y="{y - 6:.1f}" width="{max(f.px(b) - f.px(a), 1.0):.1f}" '
+                       f'height="12" fill="{colour}" fill-opacity="0.45"><title>{escape(arm)} {escape(metric)}: '
+                       f'{p:.3g} [{a:.3g}, {b:.3g}]</title></rect>')
+            out.append(f'<line class="point" x1="{f.px(p):.1f}" y1="{y - 7:.1f}" x2="{f.px(p):.1f}" y2="{y + 7:.1f}" '
+                       f'stroke="{colour}" stroke-width="2.5"/>')
+        out.append("</g>")
+    for i, arm in enumerate(arms):
+        out.append(f'<text class="arm-label" x="{left - 4:.1f}" y="{top + row_h * (i + 0.5) + 3:.1f}" text-anchor="end">'
+                   f'{escape(arm)}</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
+def performance_profile_svg(profiles: Mapping[str, tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]],
+                            title: str = "", width: int = 640, height: int = 300) -> str:
+    """The fraction of runs whose normalized score exceeds tau, per arm, with its bootstrap band."""
+    taus = [float(v) for t, *_ in profiles.values() for v in np.asarray(t, dtype=float)]
+    x_rng = (min(taus, default=0.0), max(taus, default=2.0))
+    f = _Frame(x_rng if x_rng[1] > x_rng[0] else (0.0, 2.0), (0.0, 1.05), 58.0, 22.0 if title else 10.0,
+               width - 58.0 - 170.0, height - (22.0 if title else 10.0) - 34.0)
+    out = _open_svg(width, height, title)
+    out += f.axes("normalized score \u03c4 (1 = the paper's value)", "fraction of runs > \u03c4",
+                  x_fmt=lambda t: f"{t:g}", y_fmt=lambda t: f"{t:g}")
+    if f.x_lo <= 1.0 <= f.x_hi:
+        out.append(f'<line class="paper-line" x1="{f.px(1):.1f}" y1="{f.top:.1f}" x2="{f.px(1):.1f}" y2="{f.top + f.h:.1f}" '
+                   'stroke="#222" stroke-dasharray="3 2"/>')
+    for i, (arm, (tau, p, lo, hi)) in enumerate(profiles.items()):
+        colour = ARM_COLOURS[i % len(ARM_COLOURS)]
+        tau, p, lo, hi = (np.asarray(v, dtype=float) for v in (tau, p, lo, hi))
+        out.append(f'<polygon class="profile-band" points="{f.points(np.concatenate([tau, tau[::-1]]), np.concatenate([hi, lo[::-1]]))}" '
+                   f'fill="{colour}" fill-opacity="0.18"/>')
+        out.append(f'<polyline class="profile" points="{f.points(tau, p)}" fill="none" stroke="{colour}" stroke-width="2">'
+                   f'<title>{escape(arm)}</title></polyline>')
+        y = f.top + 10 + 14 * i
+        out.append(f'<line x1="{width - 160:.1f}" y1="{y - 3:.1f}" x2="{width - 144:.1f}" y2="{y - 3:.1f}" stroke="{colour}" stroke-width="2"/>')
+        out.append(f'<text class="legend-label" x="{width - 140:.1f}" y="{y:.1f}">{escape(arm)}</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
