@@ -21,8 +21,8 @@ import protocols
 from harness import provenance
 from reports import checks as C
 from reports import stats
+from reports import figures, render
 from reports.rrd import write_rrd
-from reports.svg import learning_curve_svg
 
 
 @dataclass
@@ -296,6 +296,7 @@ def _row(check: protocols.Check, res: C.CheckResult) -> dict:
     diff = res.difference
     return {
         "id": check.id, "kind": check.kind, "arm": check.arm, "task": check.task, "metric": check.metric,
+        "budget": check.budget,
         "expected": {"value": check.expected.value, "spread": check.expected.spread,
                      "seeds": check.expected.seeds, "source": check.expected.source,
                      "derivation": check.expected.derivation, "per_seed": len(check.expected.per_seed) or None},
@@ -342,12 +343,14 @@ def build(tier_dir: Path) -> dict:
     missing = [{"arm": arm, "task": task, "seed": s} for (arm, task), seeds in sorted(asked.items())
                for s in seeds if (arm, task, s) not in present]
     manifest0 = runs[0].manifest
+    agg = aggregate(runs, rows)
     return {
         "paper": paper, "tier": tier, "title": proto.title, "citation": proto.citation,
         "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": provenance.git_commit(),
         "run_commits": sorted({r.manifest.get("git_commit", "unknown") for r in runs}),
         "protocol_sha256": proto.sha256, "band_rule": proto.band_rule, "verdict_rule": VERDICT_RULE,
-        "substitutions": list(proto.substitutions), "budget": sweep_budget,
+        "substitutions": list(proto.substitutions),
+        "substitutions_in_sweep": proto.substitutions_for({r.task for r in runs}), "budget": sweep_budget,
         "action_repeat": sorted({int(r.manifest.get("action_repeat", 1)) for r in runs}),
         "device": manifest0.get("device_name", manifest0.get("device")), "machine": manifest0.get("machine"),
         "runs": {"total": len(runs), **statuses, "missing": len(missing)},
@@ -358,6 +361,8 @@ def build(tier_dir: Path) -> dict:
         "checks_skipped_budget": skipped,
         "q_bias": _q_bias(runs),
         "costs": _costs(runs),
+        "aggregate": agg,
+        "aggregate_note": "" if agg else AGGREGATE_NONE,
         "summary": _summary(rows),
         "checks": rows,
     }
@@ -385,56 +390,88 @@ COST_FIGURES = ("wall_s", "collect_s", "update_s", "updates_per_s", "parameters"
 
 
 def _costs(runs: list[Run]) -> list[dict]:
-    """Mean cost figures per (task, arm) over finished runs whose done.json splits the wall time
-    into collection and updates (trainers that add ``final_figures`` also give parameters and
-    peak memory); empty when no run has them."""
+    """Mean cost figures per (task, arm) over finished runs: wall time always; its split into
+    collection and updates, parameters and peak memory where done.json has them (trainers that
+    add ``final_figures``). ``not_recorded`` says, per figure no run recorded, why."""
     groups: dict = defaultdict(list)
     for r in runs:
         d = r.done or {}
-        cost = d.get("cost") or {}
-        if r.status != "ok" or "update_s" not in cost:
+        if r.status != "ok":
             continue
+        cost = d.get("cost") or {}
         params = d.get("parameters")
+        update_s = cost.get("update_s")
+        ups = cost.get("updates_per_s")
+        if ups is None and update_s and d.get("updates") is not None:
+            ups = d["updates"] / update_s
         groups[(r.task, r.arm)].append({
-            "wall_s": d.get("wall_s"), "collect_s": cost.get("collect_s"), "update_s": cost.get("update_s"),
-            "updates_per_s": cost.get("updates_per_s", d["updates"] / cost["update_s"] if cost["update_s"] else None),
-            "parameters": params.get("total") if isinstance(params, dict) else params,
-            "peak_rss_bytes": d.get("peak_rss_bytes"),
+            "wall_s": d.get("wall_s"), "collect_s": cost.get("collect_s"), "update_s": update_s,
+            "updates_per_s": ups, "parameters": params.get("total") if isinstance(params, dict) else params,
+            "peak_rss_bytes": d.get("peak_rss_bytes"), "commit": r.manifest.get("git_commit", "unknown"),
         })
     out = []
     for (task, arm), rows in sorted(groups.items()):
-        mean = {}
+        mean, why = {}, {}
         for k in COST_FIGURES:
             vals = [float(x[k]) for x in rows if x[k] is not None]
             mean[k] = float(np.mean(vals)) if vals else None
-        out.append({"task": task, "arm": arm, "seeds": len(rows), **mean})
+            if not vals:
+                commits = ", ".join(sorted({x["commit"] for x in rows}))
+                why[k] = (f"not in done.json of these runs (made at {commits}): their trainer did not record it; "
+                          "a run made with the current trainers does" if k in ("parameters", "peak_rss_bytes", "collect_s",
+                                                                              "update_s", "updates_per_s")
+                          else "not in done.json of these runs")
+        out.append({"task": task, "arm": arm, "seeds": len(rows), **mean, "not_recorded": why})
     return out
 
 
-def aggregate(runs: list[Run], rows: list[dict]) -> dict:
-    """Across tasks, per arm: the IQM (stratified bootstrap over seeds within tasks) of scores
-    normalized by the paper's value at the same budget (1.0 = the paper's number), from the
-    value checks this sweep reached. A one-number summary; the per-task checks decide."""
-    out = {}
+AGGREGATE_NONE = ("no value check with a positive paper value at a budget this sweep reached (at-least gates, "
+                  "orderings and steps-to-threshold checks have no score to normalize)")
+PROFILE_TAUS = 41
+
+
+def _normalized_scores(runs: list[Run], rows: list[dict]) -> dict[str, dict[str, np.ndarray]]:
+    """arm -> {task@frames: each counted seed's return / the paper's value there}: finished seeds
+    at the check's evaluation, diverged ones at their last finite value (as the checks count them)."""
     by_arm: dict = defaultdict(dict)
     for row in rows:
-        if row["kind"] != "value" or not row["metric"].startswith("return@") or not row["expected"]["value"]:
+        value = row["expected"]["value"]
+        if row["kind"] != "value" or not row["metric"].startswith("return@") or not value or value <= 0:
             continue
         start, frames = protocols.metric_span(row["metric"])
-        eval_every = 10_000
         vals = []
         for r in runs:
-            if r.arm == row["arm"] and r.task == row["task"] and r.status == "ok":
-                eval_every = int(r.manifest["settings"]["run"].get("eval_every_frames", eval_every))
-                v = _value_at(r, frames, eval_every, start=start)
-                if v is not None:
-                    vals.append(v / row["expected"]["value"])
+            if r.arm != row["arm"] or r.task != row["task"] or r.status not in ("ok", "diverged"):
+                continue
+            eval_every = int(r.manifest["settings"]["run"].get("eval_every_frames", 10_000))
+            v = _carried(r, frames, start=start) if r.status == "diverged" else _value_at(r, frames, eval_every, start=start)
+            if v is not None:
+                vals.append(v / value)
         if vals:
             by_arm[row["arm"]][f"{row['task']}@{frames}"] = np.array(vals)
-    for arm, scores in by_arm.items():
-        point, lo, hi = stats.bootstrap_ci(scores, "iqm", 5_000, 0.95, 0)
-        out[arm] = {"normalized_iqm": _num(point), "ci95": [_num(lo), _num(hi)], "tasks": len(scores),
-                    "normalization": "score / the paper's value at the same budget"}
+    return by_arm
+
+
+def aggregate(runs: list[Run], rows: list[dict]) -> dict:
+    """Across tasks, per arm: rliable's IQM, mean and optimality gap (stratified bootstrap over
+    seeds within task/budget cells) and performance profile of scores normalized by the paper's
+    value at the same budget (1.0 = the paper's number), from the value checks this sweep
+    reached. A summary; the per-task checks decide."""
+    out = {}
+    for arm, scores in sorted(_normalized_scores(runs, rows).items()):
+        iqm = stats.bootstrap_ci(scores, "iqm", 5_000, 0.95, 0)
+        mean = stats.bootstrap_ci(scores, "mean", 5_000, 0.95, 0)
+        gap = stats.bootstrap_ci(scores, stats.optimality_gap, 5_000, 0.95, 0)
+        top = max(2.0, float(np.ceil(max(float(v.max()) for v in scores.values()))))
+        taus = np.linspace(0.0, top, PROFILE_TAUS)
+        frac, lo, hi = stats.performance_profile(scores, taus, 2_000, 0.95, 0)
+        out[arm] = {"normalized_iqm": _num(iqm[0]), "ci95": [_num(iqm[1]), _num(iqm[2])], "tasks": len(scores),
+                    "runs": int(sum(v.size for v in scores.values())),
+                    "normalization": "score / the paper's value at the same budget",
+                    "iqm": [_num(v) for v in iqm], "mean": [_num(v) for v in mean],
+                    "optimality_gap": [_num(v) for v in gap],
+                    "profile": {"tau": [float(t) for t in taus], "fraction": [float(v) for v in frac],
+                                "lo": [float(v) for v in lo], "hi": [float(v) for v in hi]}}
     return out
 
 
@@ -456,130 +493,27 @@ def failed(report: dict) -> bool:
 
 
 def write(tier_dir: Path, report: dict | None = None) -> dict:
+    """report.json, report_svg/ (one chart per task, the aggregate figures), report.md,
+    report.html and report.rrd, all rebuilt from the run directories."""
     report = report or build(tier_dir)
     runs = collect(tier_dir)
     (tier_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    curves: dict = defaultdict(lambda: defaultdict(dict))
-    for r in runs:
-        curves[r.task][r.arm][r.seed] = r.curve()
-    expected = {}
-    for row in report["checks"]:
-        if row["kind"] == "value" and row["metric"].startswith("return@") and row["band"]:
-            expected[(row["task"], row["arm"])] = (row["expected"]["value"], *row["band"])
-    write_rrd(tier_dir / "report.rrd", {t: dict(a) for t, a in curves.items()}, expected)
-    svg_dir = tier_dir / "report_svg"
-    svg_dir.mkdir(exist_ok=True)
-    for task, arms in curves.items():
-        for arm, seeds in arms.items():
-            ref = expected.get((task, arm))
-            svg = learning_curve_svg([(f"seed {s}", [x for x, _ in c], [y for _, y in c]) for s, c in sorted(seeds.items())],
-                                     reference=ref[0] if ref else None, band=(ref[1], ref[2]) if ref else None,
-                                     title=f"{task} / {arm}")
-            (svg_dir / f"{task}__{arm}.svg").write_text(svg)
-    (tier_dir / "report.md").write_text(render_md(report, curves))
+    charts = figures.task_charts(report, runs)
+    names = figures.write_svgs(tier_dir / "report_svg", report, charts)
+    for stale in (tier_dir / "report_svg").glob("*.svg"):  # charts of an earlier layout or sweep
+        if stale.name not in names.values():
+            stale.unlink()
+    svgs = {n: (tier_dir / "report_svg" / n).read_text() for n in names.values()}
+    write_rrd(tier_dir / "report.rrd", charts)
+    (tier_dir / "report.md").write_text(render.to_md(report, names))
+    (tier_dir / "report.html").write_text(render.to_html(report, names, svgs))
     return report
 
 
 def _fmt(x, digits=4) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if abs(x) >= 1e4 and float(x).is_integer():
-        return f"{x / 1e3:g}k"
-    return f"{x:.{digits}g}"
+    return render.fmt(x, digits)
 
 
-def _seed_cell(o: dict) -> str:
-    """'3 of 10 seeds; missing 3-9; diverged 1'."""
-    parts = [f"{o['seeds']} of {o.get('asked', o['seeds'])}"]
-    for key, word in (("diverged", "diverged"), ("failed_seeds", "failed"), ("missing", "missing"),
-                      ("unfinished", "unfinished")):
-        if o.get(key):
-            parts.append(f"{word} {', '.join(map(str, o[key]))}")
-    return "; ".join(parts)
-
-
-def render_md(report: dict, curves: dict) -> str:
-    s = report["summary"]
-    lines = [
-        f"# {report['paper']} / {report['tier']}: {s['replicated']} replicated / {s['checks']} checks",
-        "",
-        f"{report['title']}. {report['citation']}.",
-        "",
-        f"- {s['not_replicated']} not replicated, {s['inconclusive']} inconclusive; "
-        f"{report['checks_skipped_budget']} checks need a larger budget than this sweep's "
-        f"{_fmt(report['budget'])} env steps (action repeat {', '.join(map(str, report['action_repeat']))}) and are not shown.",
-        f"- runs: {report['runs']['total']} ({', '.join(f'{k} {v}' for k, v in report['runs'].items() if k != 'total')})",
-        f"- generated {report['generated']} at commit {report['commit']}; runs made at {', '.join(report['run_commits'])}; "
-        f"protocol {report['protocol_sha256']}; device {report['device']}",
-    ]
-    for arm, agg in report.get("aggregate", {}).items():
-        lines.append(f"- {arm}: IQM of scores normalized by the paper's value, across {agg['tasks']} task/budget "
-                     f"cells: {_fmt(agg['normalized_iqm'], 3)} [{_fmt(agg['ci95'][0], 3)}, {_fmt(agg['ci95'][1], 3)}] "
-                     "(1 = the paper's numbers)")
-    if report["tier"] == "ci":
-        lines.append("- the `ci` tier is ours, reduced to fit 2 CPU cores: its expected numbers are measured by us "
-                     "(see each source), not the paper's, and its verdicts are not replications of the paper.")
-    if report["substitutions"]:
-        lines += ["", "## Substitutions and deviations", ""] + [f"- {x}" for x in report["substitutions"]]
-    if report["band_rule"]:
-        lines += ["", f"Tolerance bands: {report['band_rule']}."]
-    bad = [r for r in report["run_list"] if r["status"] in ("failed", "diverged", "running")]
-    if bad:
-        lines += ["", "## Failed, diverged or unfinished runs (counted in every check, never dropped)", ""]
-        lines += [f"- {r['arm']}/{r['task']}/seed_{r['seed']}: {r['status']} at {r['env_steps']} env steps: {r['reason']}"
-                  for r in bad]
-    if report.get("missing_runs"):
-        lines += ["", "## Missing runs (asked for, never written: every check that needs them is inconclusive)", ""]
-        lines += [f"- {m['arm']}/{m['task']}/seed_{m['seed']}" for m in report["missing_runs"]]
-    by_task = defaultdict(list)
-    for row in report["checks"]:
-        by_task[row["task"]].append(row)
-    lines += ["", "## Checks", ""]
-    for task in sorted(set(by_task) | set(curves)):
-        lines += [f"### {task}", ""]
-        for arm in sorted(curves.get(task, {})):
-            lines.append(f"![{task} {arm}](report_svg/{task}__{arm}.svg)")
-        lines += ["", "| check | expected (source) | judged against | observed (seeds) | interval | verdict | reason |",
-                  "|---|---|---|---|---|---|---|"]
-        for row in by_task.get(task, []):
-            e, o = row["expected"], row["observed"]
-            exp = f"{_fmt(e['value'])}{' ± ' + _fmt(e['spread']) if e.get('spread') else ''} ({e['source']})"
-            verdict = f"**{row['verdict']}**" + ("" if row["required"] else " (informational)")
-            lines.append(f"| {row['id']} | {exp} | {row.get('judged', '')} | {o.get('display', '')} ({_seed_cell(o)}) | "
-                         f"{o.get('interval', '')} | {verdict} | {row['reason']} |")
-        lines.append("")
-    if report.get("q_bias"):
-        lines += ["## Normalized Q bias at the last evaluation", "",
-                  "(Q(s,a) - discounted return) / |mean discounted return| along one evaluation episode, mean "
-                  "and std over seeds; negative is underestimation.", "",
-                  "| task | arm | env steps | seeds | mean | std |", "|---|---|---|---|---|---|"]
-        lines += [f"| {q['task']} | {q['arm']} | {_fmt(q['env_steps'])} | {q['seeds']} | {q['mean']:.3g} | {q['std']:.3g} |"
-                  for q in report["q_bias"]]
-        lines.append("")
-    if report.get("costs"):
-        lines += ["## Cost (mean over finished seeds)", "",
-                  "Wall time of whole runs, split into env collection and gradient updates (evaluation is the "
-                  "rest); peak memory is the run process's peak RSS.", "",
-                  "| task | arm | seeds | wall s | collect s | update s | updates/s | parameters | peak RSS MiB |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for c in report["costs"]:
-            rss = None if c["peak_rss_bytes"] is None else c["peak_rss_bytes"] / 2**20
-            lines.append(f"| {c['task']} | {c['arm']} | {c['seeds']} | {_fmt(c['wall_s'])} | {_fmt(c['collect_s'])} | "
-                         f"{_fmt(c['update_s'])} | {_fmt(c['updates_per_s'])} | {_fmt(c['parameters'], 6)} | {_fmt(rss)} |")
-        lines.append("")
-    lines += ["## How to read this report", "",
-              "- *replicated*: the whole 95% interval lies inside the tolerance band (at or above an at-least "
-              "threshold). Where the paper's seeds are published, the interval is for ours minus the paper's and the "
-              "band becomes a margin around 0, so the paper's own uncertainty counts.",
-              "- *not replicated*: the whole interval lies outside the band (far above it usually means a counting bug).",
-              "- *inconclusive*: anything else: an interval straddling the band, too few seeds for any interval, or a "
-              "seed asked for that is missing, failed or unfinished. The reason says how many more seeds would decide "
-              "it if our mean and spread held.",
-              "- Orderings (A beats B) are decided by an exact one-sided rank test at 5% each way; with 2 against 2 "
-              "seeds no ordering can be shown.",
-              "- Diverged seeds count at their last finite evaluation (steps: as never crossing), a best case for them, "
-              "so no check is called replicated in their arm's favour while they are there.",
-              "- report.json has the same content for machines; report.rrd opens in the rerun viewer "
-              "(`rerun report.rrd`)."]
-    return "\n".join(lines) + "\n"
+def render_md(report: dict, charts: dict[str, str]) -> str:
+    """report.md: reports/render.py's sections (``charts``: task -> chart file under report_svg/)."""
+    return render.to_md(report, charts)

@@ -1,12 +1,17 @@
-"""The sweep's learning curves as a rerun recording (report.rrd), a sink built from eval.csv.
+"""The sweep's learning curves as a rerun recording (report.rrd), from the same charts as the SVGs.
 
-One entity per task/arm/seed plus the arm's mean and the paper's value (with its band) as
-reference lines, on an `env_steps` sequence timeline, and a blueprint with one time-series view
-per task. The stream goes straight to a file: no viewer is spawned and no socket is opened.
+Per task: each arm's seeds (thin, in shades of the arm's colour), its mean (bold) and the mean's
+95% interval (two thin lines), the official per-seed curves and their mean (grey), and every
+check's reference as a series of its own: the expected value and its band at the check's budget
+(points), an at-least threshold (a flat line), a steps-to-threshold band (points at the band's
+ends on the threshold). All on an ``env_steps`` sequence timeline, with a blueprint of one
+time-series view per task. The stream goes straight to a file: no viewer is spawned and no
+socket is opened. reports/live.py streams the same entities while a run trains.
 """
 
 from __future__ import annotations
 
+import math
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -15,96 +20,158 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from reports.stats import mean_curve
+from reports import svg
 
 Curve = Sequence[tuple[float, float]]
 Curves = Mapping[str, Mapping[str, Mapping[int | str, Curve]]]
 Expected = Mapping[tuple[str, str], tuple[float, float, float] | None]
 
 TIMELINE = "env_steps"
-ARM_COLOURS = ((76, 114, 176), (221, 132, 82), (85, 168, 104), (196, 78, 82), (129, 114, 179), (147, 120, 96))
+OFFICIAL_RGB = (160, 160, 160)
+OFFICIAL_MEAN_RGB = (110, 110, 110)
+THRESHOLD_RGB = (178, 24, 43)
+REFERENCE_RGB = (34, 34, 34)
 
 
 def _part(name: object) -> str:
     return rr.escape_entity_path_part(str(name))
 
 
+def rgb(colour: str) -> tuple[int, int, int]:
+    return tuple(int(colour[k:k + 2], 16) for k in (1, 3, 5))  # type: ignore[return-value]
+
+
 def _columns(rec: rr.RecordingStream, entity: str, steps: np.ndarray, values: np.ndarray) -> None:
     """One columnar send per curve: far fewer messages than a log call per evaluation."""
     rec.send_columns(
         entity,
-        indexes=[rr.TimeColumn(TIMELINE, sequence=steps.astype(np.int64))],
-        columns=rr.Scalars.columns(scalars=values.astype(np.float64)),
+        indexes=[rr.TimeColumn(TIMELINE, sequence=np.asarray(steps, dtype=float).astype(np.int64))],
+        columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
     )
 
 
-def _sorted_curve(curve: Curve) -> tuple[np.ndarray, np.ndarray]:
-    arr = np.asarray(list(curve), dtype=float).reshape(-1, 2)
-    arr = arr[np.isfinite(arr).all(axis=1)]
-    arr = arr[np.argsort(arr[:, 0], kind="stable")]
-    return arr[:, 0], arr[:, 1]
+def _line(rec, entity, x, y, colour, width, name) -> None:
+    x, y = svg._finite(x, y)
+    if not x.size:
+        return
+    rec.log(entity, rr.SeriesLines(colors=[colour], widths=[width], names=[name]), static=True)
+    _columns(rec, entity, x, y)
+
+
+def _points(rec, entity, x, y, colour, name, marker="diamond", size=6.0) -> None:
+    rec.log(entity, rr.SeriesPoints(colors=[colour], markers=[marker], marker_sizes=[size], names=[name]), static=True)
+    _columns(rec, entity, np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
 
 def blueprint(tasks: Sequence[str]) -> rrb.Blueprint:
-    """One time-series view per task, so arms are compared on the same axes."""
-    views = [rrb.TimeSeriesView(origin=f"/{_part(task)}", name=str(task)) for task in tasks]
+    """One time-series view per task, so arms are compared on the same axes, legend shown."""
+    views = [rrb.TimeSeriesView(origin=f"/{_part(task)}", name=str(task),
+                                plot_legend=rrb.PlotLegend(visible=True)) for task in tasks]
     return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
+
+
+def _log_arm(rec, base: str, arm: svg.ArmCurves, colour: str, x_end: float) -> tuple[float, float] | None:
+    """An arm's seeds, mean and interval; returns the env-step span it covered."""
+    c = rgb(colour)
+    span = None
+    counted = []
+    for i, s in enumerate(arm.seeds):
+        x, y = svg._finite(s.x, s.y)
+        if not x.size:
+            continue
+        status = "" if s.status == "ok" else f" ({s.status})"
+        _line(rec, f"{base}/seed_{_part(s.seed)}", x, y, rgb(svg.shade(colour, i, len(arm.seeds))), 0.75,
+              f"{arm.name} seed {s.seed}{status}")
+        if s.status == "diverged":
+            _points(rec, f"{base}/seed_{_part(s.seed)}_diverged", x[-1:], y[-1:], THRESHOLD_RGB,
+                    f"{arm.name} seed {s.seed} diverged", marker="cross", size=8.0)
+        if s.status in svg.COUNTED:
+            counted.append((x, y, s.status == "diverged"))
+        span = (min(span[0], x[0]), max(span[1], x[-1])) if span else (float(x[0]), float(x[-1]))
+    if counted:
+        mx, m, lo, hi = svg.mean_band(counted, x_end)
+        _line(rec, f"{base}/mean", mx, m, c, 3.0, f"{arm.name} mean")
+        if len(counted) > 1:
+            faint = tuple(int(v + (255 - v) * 0.5) for v in c)
+            _line(rec, f"{base}/mean_ci_lo", mx, lo, faint, 1.0, f"{arm.name} mean 95% CI low")
+            _line(rec, f"{base}/mean_ci_hi", mx, hi, faint, 1.0, f"{arm.name} mean 95% CI high")
+    return span
+
+
+def _log_refs(rec, root: str, chart: svg.Chart, span: tuple[float, float]) -> None:
+    for p in chart.points:
+        base = f"{root}/checks/{_part(p.check)}"
+        if p.value is not None:
+            _points(rec, f"{base}/expected", [p.x], [p.value], REFERENCE_RGB, f"{p.check} expected")
+        if p.band:
+            _points(rec, f"{base}/band", [p.x, p.x], [min(p.band), max(p.band)], REFERENCE_RGB,
+                    f"{p.check} band", marker="asterisk", size=4.0)
+        if p.observed:
+            _points(rec, f"{base}/observed", [p.x] * 3, list(p.observed), REFERENCE_RGB, f"{p.check} ours [95% CI]",
+                    marker="circle", size=3.0)
+    for t in chart.thresholds:
+        _line(rec, f"{root}/checks/{_part(t.check)}/threshold", list(span), [t.y, t.y], THRESHOLD_RGB, 1.5, t.label)
+    for s in chart.steps:
+        thr = next((t.y for t in chart.thresholds if t.check == s.check), None)
+        if s.band and thr is not None and all(math.isfinite(v) for v in s.band):
+            _points(rec, f"{root}/checks/{_part(s.check)}/steps_band", sorted(s.band), [thr, thr], THRESHOLD_RGB,
+                    f"{s.check} band of env steps", marker="square", size=5.0)
+
+
+def _legacy_charts(curves: Curves) -> dict[str, svg.Chart]:
+    return {task: svg.Chart(str(task), [svg.ArmCurves(str(arm), [svg.SeedCurve(seed, [x for x, _ in c], [y for _, y in c])
+                                                                  for seed, c in seeds.items()])
+                                        for arm, seeds in arms.items()])
+            for task, arms in curves.items()}
 
 
 def write_rrd(
     path: str | Path,
-    curves: Curves,
+    charts: Mapping[str, svg.Chart] | Curves,
     expected: Expected | None = None,
     app_id: str = "replicate-rl",
 ) -> Path:
-    """Write `curves` (task -> arm -> seed -> [(env_steps, return)]) and reference lines to `path`.
+    """Write the report's charts (task -> :class:`svg.Chart`) to ``path``.
 
-    `expected` maps (task, arm) to the paper's (value, lo, hi), drawn as flat lines across the
-    range of env steps that arm covered. The recording id is derived from the path, so rewriting a
-    report does not scatter fresh ids.
+    Also accepts the older form: ``charts`` as task -> arm -> seed -> [(env_steps, return)] and
+    ``expected`` as (task, arm) -> the paper's (value, lo, hi), drawn as flat lines across the
+    arm's env steps. The recording id is derived from the path, so rewriting a report does not
+    scatter fresh ids.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if not all(isinstance(c, svg.Chart) for c in charts.values()):
+        charts = _legacy_charts(charts)  # type: ignore[arg-type]
     expected = expected or {}
     rec = rr.RecordingStream(
         app_id, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, str(path.resolve())), send_properties=False
     )
-    rec.save(path, default_blueprint=blueprint(list(curves)))
+    rec.save(path, default_blueprint=blueprint(list(charts)))
     try:
-        for task, arms in curves.items():
-            for a, (arm, seeds) in enumerate(arms.items()):
-                colour = ARM_COLOURS[a % len(ARM_COLOURS)]
-                base = f"/{_part(task)}/{_part(arm)}"
-                per_seed = []
-                for seed, curve in seeds.items():
-                    steps, returns = _sorted_curve(curve)
-                    if not steps.size:
-                        continue
-                    entity = f"{base}/seed_{_part(seed)}"
-                    rec.log(
-                        entity,
-                        rr.SeriesLines(colors=[colour], widths=[0.75], names=[f"{arm} seed {seed}"]),
-                        static=True,
-                    )
-                    _columns(rec, entity, steps, returns)
-                    per_seed.append((steps, returns))
-                if not per_seed:
+        for task, chart in charts.items():
+            root = f"/{_part(task)}"
+            x_end = max([float(np.max(np.asarray(s.x, dtype=float))) for a in chart.arms for s in a.seeds
+                         if np.asarray(s.x).size] or [0.0])
+            spans = []
+            for i, arm in enumerate(chart.arms):
+                colour = svg.ARM_COLOURS[i % len(svg.ARM_COLOURS)]
+                span = _log_arm(rec, f"{root}/{_part(arm.name)}", arm, colour, x_end)
+                if span is None:
                     continue
-                m_steps, m_returns = mean_curve(per_seed)
-                if m_steps.size:
-                    rec.log(
-                        f"{base}/mean", rr.SeriesLines(colors=[colour], widths=[2.5], names=[f"{arm} mean"]), static=True
-                    )
-                    _columns(rec, f"{base}/mean", m_steps, m_returns)
-                ref = expected.get((task, arm))
+                spans.append(span)
+                ref = expected.get((task, arm.name))
                 if ref is not None:
-                    value, lo, hi = (float(v) for v in ref)
-                    span = np.array([min(s[0] for s, _ in per_seed), max(s[-1] for s, _ in per_seed)])
-                    for name, level, width in (("expected", value, 1.5), ("expected_lo", lo, 0.75), ("expected_hi", hi, 0.75)):
-                        entity = f"{base}/{name}"
-                        label = f"{arm} paper" if name == "expected" else f"{arm} paper {name.split('_')[1]}"
-                        rec.log(entity, rr.SeriesLines(colors=[colour], widths=[width], names=[label]), static=True)
-                        _columns(rec, entity, span, np.full(2, level))
+                    for name, level, width in (("expected", ref[0], 1.5), ("expected_lo", ref[1], 0.75),
+                                               ("expected_hi", ref[2], 0.75)):
+                        label = f"{arm.name} paper" if name == "expected" else f"{arm.name} paper {name.split('_')[1]}"
+                        _line(rec, f"{root}/{_part(arm.name)}/{name}", list(span), [level, level], rgb(colour), width, label)
+            for off in chart.official:
+                for k, (x, y) in enumerate(off.curves):
+                    _line(rec, f"{root}/official/seed_{k}", x, y, OFFICIAL_RGB, 0.5, f"{off.label} seed {k}")
+                gx, gy = svg.mean_curve([svg._finite(x, y) for x, y in off.curves])
+                _line(rec, f"{root}/official/mean", gx, gy, OFFICIAL_MEAN_RGB, 2.0, f"{off.label} mean")
+            span = (min([s[0] for s in spans] + [0.0]), max([s[1] for s in spans] + [chart.x_max or 0.0, 1.0]))
+            _log_refs(rec, root, chart, span)
         rec.flush()
     finally:
         rec.disconnect()

@@ -291,6 +291,8 @@ def _ranges(chart: Chart, arms, x_end: float) -> tuple[tuple[float, float], tupl
     x_lo, x_hi = min(xs), max(xs)
     if x_hi <= x_lo:
         x_hi = x_lo + 1.0
+    if chart.points:  # room for the markers drawn beside a check's budget
+        x_hi += 0.04 * (x_hi - x_lo)
     ys: list[float] = []
     for _, _, seeds, band in arms:
         ys += [float(v) for _, _, y in seeds for v in y]
@@ -384,7 +386,12 @@ def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]
             dy = 10 if cls.endswith("paper") else 20
             out.append(f'<text class="xmark-label" x="{xx + (-2 if anchor == "end" else 2):.1f}" y="{f.top + dy:.1f}" '
                        f'text-anchor="{anchor}" fill="{stroke}" font-size="9">{"paper" if dy == 10 else "ours"} {shown}</text>')
+    merged: dict[float, list[Threshold]] = {}
     for t in chart.thresholds:
+        merged.setdefault(t.y, []).append(t)
+    for level, same in merged.items():
+        checks = ", ".join(t.check for t in same)
+        t = Threshold(checks, same[0].arm, level, same[0].label.split(" (")[0] + f" ({checks})")
         y = f.py(t.y)
         out.append(f'<line class="threshold" x1="{f.left:.1f}" y1="{y:.1f}" x2="{f.left + f.w:.1f}" y2="{y:.1f}" '
                    f'stroke="{THRESHOLD_COLOUR}" stroke-width="1.3" stroke-dasharray="6 3">'
@@ -455,11 +462,11 @@ def _legend(chart: Chart, arms, x0: float, y0: float, width: float) -> list[str]
     for off in chart.official:
         row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{OFFICIAL_COLOUR}" stroke-width="1"/>', off.label,
             "legend-label legend-official")
-    if chart.points:
+    if any(p.value is not None for p in chart.points):
         row('<path d="M{x},{y} m8,-5 l5,5 l-5,5 l-5,-5 z" fill="white" stroke="#222"/>', "expected at a check's budget, band")
     if any(p.observed for p in chart.points):
-        row('<line x1="{x}" y1="{y}" x2="{x2}" y2="{y}" stroke="#444" stroke-width="0" /><circle cx="{x}" cy="{y}" r="0"/>',
-            "| ours with its 95% interval")
+        row('<g transform="translate({x},{y})"><line x1="8" y1="-5" x2="8" y2="5" stroke="#444" stroke-width="2"/>'
+            '<circle cx="8" cy="0" r="2.5" fill="#444"/></g>', "ours, 95% interval")
     if chart.thresholds:
         row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{THRESHOLD_COLOUR}" stroke-dasharray="6 3"/>',
             "threshold of an at-least gate")
