@@ -22,6 +22,7 @@ from harness import checkpoint as ckpt
 from harness import provenance
 from harness.malloc import keep_freed_memory
 from harness.trainer import Diverged
+from reports.live import LiveRecorder  # issue 17: --live hook
 
 EVAL_COLUMNS = ["env_steps", "agent_steps", "updates", "return_mean", "return_std", "episodes", "wall_s"]
 TRAIN_COLUMNS = ["env_steps", "agent_steps", "updates", "episodes", "episode_return", "fps",
@@ -305,6 +306,7 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
     eval_log = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS)
     train_log = CsvLog(run_dir / "train.csv", TRAIN_COLUMNS)
     progress = Progress(spec.key, spec.budget, trainer.env_steps, quiet)
+    live = LiveRecorder.for_run(spec, run_dir, trainer.env_steps)  # issue 17: --live hook (None unless REPLICATE_LIVE)
     t_start = time.time() - ls.wall_s
     last_t, last_steps, last_updates = time.time(), trainer.env_steps, trainer.updates
     status, reason, last_eval = "ok", "", None
@@ -321,9 +323,13 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
         last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                      "updates": trainer.updates, **row, "wall_s": time.time() - t_start}
         eval_log.write(last_eval)
+        if live:  # issue 17: --live hook
+            live.on_eval(last_eval)
         ls.next_eval += eval_every
 
     def close_all():
+        if live:  # issue 17: --live hook
+            live.close()
         progress.close()
         eval_log.close()
         train_log.close()
@@ -350,6 +356,8 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
                                updates_per_s=(trainer.updates - last_updates) / dt,
                                **getattr(trainer, "cost", {}))
                     train_log.write(row)
+                    if live:  # issue 17: --live hook
+                        live.on_train_row(row)
                     ls.acc.clear()
                     last_t, last_steps, last_updates = now, trainer.env_steps, trainer.updates
                     ls.next_log += log_every
@@ -378,6 +386,8 @@ def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
         raise Interrupted(f"{spec.key}: aborted; the last periodic checkpoint is kept") from None
     except Exception as e:  # a crash inside a run must not lose the others' results
         status, reason = "failed", f"{type(e).__name__}: {e}"
+    if live:  # issue 17: --live hook
+        live.close()
     progress.close()
     eval_log.close()
     train_log.close()

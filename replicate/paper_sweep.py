@@ -4,6 +4,7 @@ backend and write its report."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from harness.runner import RunError, prepare
 from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
 from replications.registry import PAPERS
 from reports import report as rep
+from reports.live import ENV as LIVE_ENV  # issue 17: --live flag
 
 
 def _paper_parser(paper: str) -> argparse.ArgumentParser:
@@ -33,6 +35,8 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="resume interrupted runs (always done; kept for scripts)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and exit")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--live", action="store_true",  # issue 17: --live flag
+                   help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
     return p
 
 
@@ -49,6 +53,8 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     if a.workers is not None and a.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {a.workers}")
     device = resolve_device(a.device)
+    if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
+        os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"
     workers = a.workers or sweep.default_workers()
     out = Path(a.out)
     if not a.dry_run:

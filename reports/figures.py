@@ -37,7 +37,7 @@ def official_curves(paper: str, arm: str, task: str, x_max: float | None = None)
             curve = [p for p in curve if p[0] <= x_max] + beyond
         curves.append(([f for f, _ in curve], [v for _, v in curve]))
     name, src = CURVE_SOURCES[(paper, arm)]
-    return svg.Official(f"{name} ({arm}, {len(seeds)} seeds, {src})", curves)
+    return svg.Official(f"{name}, {len(seeds)} seeds", curves, f"{src}, protocols/curves/{paper}/")
 
 
 def chart_name(task: str, arms) -> str:
@@ -67,8 +67,8 @@ def _refs(rows: list[dict]):
             ours = o.get("value")
             censored = display.startswith(">") or (ours is not None and math.isinf(ours))
             budget = row.get("budget")
-            if ours is not None and math.isinf(ours):
-                ours = budget
+            if censored and (ours is None or math.isinf(ours)):
+                ours = budget  # beyond the budget: drawn at it, labelled >budget
             steps.append(svg.StepsRef(row["id"], row["arm"], tuple(row["band"]) if row.get("band") else None,
                                       row["expected"]["value"], ours, censored, budget))
             if row.get("threshold") is not None:

@@ -312,6 +312,12 @@ SCRIPT = """(function(){
       rows.forEach(function(r){ body.appendChild(r); });
     });
   });
+  var m = /^#sort-(\d+)(-desc)?$/.exec(location.hash);  // a link can name a sorted view: #sort-4-desc
+  if (m && table.tHead.rows[0].cells[+m[1]]) {
+    var th = table.tHead.rows[0].cells[+m[1]];
+    th.click();
+    if (m[2]) th.click();
+  }
   document.body.setAttribute('data-ready', String(body.rows.length));
 })();"""
 

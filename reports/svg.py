@@ -149,6 +149,7 @@ class Official:
     """Published per-seed curves, drawn grey behind ours."""
     label: str
     curves: list[tuple[ArrayLike, ArrayLike]]
+    source: str = ""
 
 
 @dataclass
@@ -315,7 +316,7 @@ def _draw_official(f: _Frame, chart: Chart) -> list[str]:
         for x, y in curves:
             if x.size > 1:
                 out.append(f'<polyline class="official" points="{f.points(x, y)}" fill="none" stroke="{OFFICIAL_COLOUR}" '
-                           f'stroke-width="0.7" stroke-opacity="0.7"><title>{escape(off.label)}</title></polyline>')
+                           f'stroke-width="0.7" stroke-opacity="0.7"><title>{escape(off.label)} ({escape(off.source)})</title></polyline>')
         gx, gy = mean_curve(curves)
         if gx.size > 1:
             out.append(f'<polyline class="official-mean" points="{f.points(gx, gy)}" fill="none" '
@@ -469,7 +470,7 @@ def _legend(chart: Chart, arms, x0: float, y0: float, width: float) -> list[str]
             '<circle cx="8" cy="0" r="2.5" fill="#444"/></g>', "ours, 95% interval")
     if chart.thresholds:
         row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{THRESHOLD_COLOUR}" stroke-dasharray="6 3"/>',
-            "threshold of an at-least gate")
+            "threshold: at-least gate, steps check")
     if chart.steps:
         row('<rect x="{x}" y="{y}" width="16" height="7" transform="translate(0,-3.5)" fill="#888" fill-opacity="0.2"/>',
             "steps band; paper / our median")
