@@ -56,6 +56,7 @@ class LiveRecorder:
         self.rr = rr
         self.task, self.arm, self.seed = task, arm, seed
         run_dir = Path(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
         name = "live.rrd" if start_env_steps == 0 else f"live_from_{int(start_env_steps)}.rrd"
         self.path = run_dir / name
         rid = uuid.uuid5(uuid.NAMESPACE_URL, str(run_dir.resolve()))

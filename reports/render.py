@@ -186,7 +186,7 @@ def cost_section(report: dict) -> Section:
                 cells.append("not recorded")
                 why[key] = c.get("not_recorded", {}).get(key, "not in these runs' done.json")
             else:
-                cells.append(fmt(v / 2**20 if key == "peak_rss_bytes" else v, 6 if key == "parameters" else 4))
+                cells.append(f"{int(v):,}" if key == "parameters" else fmt(v / 2**20 if key == "peak_rss_bytes" else v))
         rows.append(cells)
     blocks = ["Mean over finished seeds. Wall time of whole runs, split into env collection and gradient updates "
               "(evaluation is the rest); peak memory is the run process's peak RSS.",
@@ -294,7 +294,7 @@ table{border-collapse:collapse;margin:.5em 0;font-size:13px}th,td{border:1px sol
 table.checks th{cursor:pointer;background:#f3f3f3;user-select:none}table.checks th.sorted-asc::after{content:" \\25B2"}
 table.checks th.sorted-desc::after{content:" \\25BC"}figure.chart{margin:.5em 0}code{background:#f4f4f4;padding:0 2px}"""
 
-SCRIPT = """(function(){
+SCRIPT = r"""(function(){
   var table = document.querySelector('table.checks');
   if (!table) return;
   var body = table.tBodies[0];
