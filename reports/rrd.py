@@ -12,6 +12,7 @@ socket is opened. reports/live.py streams the same entities while a run trains.
 from __future__ import annotations
 
 import math
+import re
 import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -35,6 +36,12 @@ REFERENCE_RGB = (34, 34, 34)
 
 def _part(name: object) -> str:
     return rr.escape_entity_path_part(str(name))
+
+
+def _check_part(check: str, task: str) -> str:
+    """A check id as one readable path part: ``drqv2/cartpole_swingup/return@100k`` under task
+    cartpole_swingup is ``drqv2_return_100k``."""
+    return re.sub(r"[^\w.-]+", "_", check.replace(f"/{task}/", "/")).strip("_") or "check"
 
 
 def rgb(colour: str) -> tuple[int, int, int]:
@@ -98,9 +105,9 @@ def _log_arm(rec, base: str, arm: svg.ArmCurves, colour: str, x_end: float) -> t
     return span
 
 
-def _log_refs(rec, root: str, chart: svg.Chart, span: tuple[float, float]) -> None:
+def _log_refs(rec, root: str, task: str, chart: svg.Chart, span: tuple[float, float]) -> None:
     for p in chart.points:
-        base = f"{root}/checks/{_part(p.check)}"
+        base = f"{root}/checks/{_check_part(p.check, task)}"
         if p.value is not None:
             _points(rec, f"{base}/expected", [p.x], [p.value], REFERENCE_RGB, f"{p.check} expected")
         if p.band:
@@ -110,11 +117,11 @@ def _log_refs(rec, root: str, chart: svg.Chart, span: tuple[float, float]) -> No
             _points(rec, f"{base}/observed", [p.x] * 3, list(p.observed), REFERENCE_RGB, f"{p.check} ours [95% CI]",
                     marker="circle", size=3.0)
     for t in chart.thresholds:
-        _line(rec, f"{root}/checks/{_part(t.check)}/threshold", list(span), [t.y, t.y], THRESHOLD_RGB, 1.5, t.label)
+        _line(rec, f"{root}/checks/{_check_part(t.check, task)}/threshold", list(span), [t.y, t.y], THRESHOLD_RGB, 1.5, t.label)
     for s in chart.steps:
         thr = next((t.y for t in chart.thresholds if t.check == s.check), None)
         if s.band and thr is not None and all(math.isfinite(v) for v in s.band):
-            _points(rec, f"{root}/checks/{_part(s.check)}/steps_band", sorted(s.band), [thr, thr], THRESHOLD_RGB,
+            _points(rec, f"{root}/checks/{_check_part(s.check, task)}/steps_band", sorted(s.band), [thr, thr], THRESHOLD_RGB,
                     f"{s.check} band of env steps", marker="square", size=5.0)
 
 
@@ -171,7 +178,7 @@ def write_rrd(
                 gx, gy = svg.mean_curve([svg._finite(x, y) for x, y in off.curves])
                 _line(rec, f"{root}/official/mean", gx, gy, OFFICIAL_MEAN_RGB, 2.0, f"{off.label} mean")
             span = (min([s[0] for s in spans] + [0.0]), max([s[1] for s in spans] + [chart.x_max or 0.0, 1.0]))
-            _log_refs(rec, root, chart, span)
+            _log_refs(rec, root, str(task), chart, span)
         rec.flush()
     finally:
         rec.disconnect()

@@ -121,3 +121,27 @@ def test_write_rrd_records_app_id(tmp_path: Path) -> None:
     path = write_rrd(tmp_path / "r.rrd", {"t": {"a": {0: [(0, 0.0), (1, 1.0)]}}}, app_id="nightly-ci")
     printed = _rerun("rrd", "print", str(path))
     assert '"nightly-ci"' in printed.stdout and '"replicate-rl"' not in printed.stdout
+
+
+def test_report_rrd_carries_more_than_the_svg(tmp_path: Path) -> None:
+    """Per task one view; each arm's seeds, mean and its interval; the official curves grey; every
+    check's reference and threshold as series of their own; diverged seeds marked."""
+    from reports import svg as s
+
+    arm = s.ArmCurves("drqv2", [s.SeedCurve(0, [0, 10_000, 20_000], [1.0, 200.0, 500.0]),
+                                s.SeedCurve(1, [0, 10_000], [2.0, 180.0], "diverged")])
+    sac = s.ArmCurves("sac", [s.SeedCurve(0, [0, 20_000], [1.0, 100.0])])
+    chart = s.Chart("cartpole", [arm, sac], official=[s.Official("DrQ-v2 official, 2 seeds", [([0, 20_000], [0, 600]),
+                                                                                         ([0, 20_000], [0, 650])])],
+                    points=[s.PointRef("c/return@20k", "drqv2", 20_000, 550.0, (500.0, 600.0), (500.0, 400.0, 600.0))],
+                    thresholds=[s.Threshold("c/gate", "sac", 50.0, ">= 50")])
+    path = write_rrd(tmp_path / "report.rrd", {"cartpole": chart})
+    assert _rerun("rrd", "verify", str(path)).returncode == 0
+    printed = _rerun("rrd", "print", "-vvv", str(path)).stdout
+    for entity in ("/cartpole/drqv2/seed_0 ", "/cartpole/drqv2/seed_1 ", "/cartpole/drqv2/seed_1_diverged ",
+                   "/cartpole/drqv2/mean ", "/cartpole/drqv2/mean_ci_lo ", "/cartpole/drqv2/mean_ci_hi ",
+                   "/cartpole/sac/seed_0 ", "/cartpole/official/seed_0 ", "/cartpole/official/mean ",
+                   "/cartpole/checks/c_return_20k/expected ", "/cartpole/checks/c_return_20k/band ",
+                   "/cartpole/checks/c_return_20k/observed ", "/cartpole/checks/c_gate/threshold "):
+        assert entity in printed, entity
+    assert printed.count("[TimeSeries]") == 1
