@@ -364,6 +364,12 @@ def _draw_arm(f: _Frame, arm: ArmCurves, colour: str, seeds, band, x_end: float)
 
 
 def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
+    """Each check's reference where it applies, over the data."""
+    return _draw_steps(f, chart, colours) + _draw_thresholds(f, chart) + _draw_points(f, chart, colours)
+
+
+def _draw_steps(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
+    """Steps to threshold: the band of env steps (vertical), the paper's and our medians."""
     out = []
     bottom = f.top + f.h
     for s in chart.steps:
@@ -387,6 +393,12 @@ def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]
             dy = 10 if cls.endswith("paper") else 20
             out.append(f'<text class="xmark-label" x="{xx + (-2 if anchor == "end" else 2):.1f}" y="{f.top + dy:.1f}" '
                        f'text-anchor="{anchor}" fill="{stroke}" font-size="9">{"paper" if dy == 10 else "ours"} {shown}</text>')
+    return out
+
+
+def _draw_thresholds(f: _Frame, chart: Chart) -> list[str]:
+    """At-least thresholds (and steps checks' return thresholds) across the plot, one line a level."""
+    out = []
     merged: dict[float, list[Threshold]] = {}
     for t in chart.thresholds:
         merged.setdefault(t.y, []).append(t)
@@ -399,6 +411,12 @@ def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]
                    f'<title>{escape(t.check)}: {escape(t.label)}</title></line>')
         out.append(f'<text class="threshold-label" x="{f.left + f.w - 2:.1f}" y="{y - 3:.1f}" text-anchor="end" '
                    f'fill="{THRESHOLD_COLOUR}" font-size="9">{escape(t.label)}</text>')
+    return out
+
+
+def _draw_points(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
+    """Value checks at their budget: the expected value (a diamond), its band, ours beside it."""
+    out = []
     for p in chart.points:
         c = colours.get(p.arm, MEAN_COLOUR)
         x = f.px(p.x)
