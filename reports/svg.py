@@ -292,8 +292,8 @@ def _ranges(chart: Chart, arms, x_end: float) -> tuple[tuple[float, float], tupl
     x_lo, x_hi = min(xs), max(xs)
     if x_hi <= x_lo:
         x_hi = x_lo + 1.0
-    if chart.points:  # room for the markers drawn beside a check's budget
-        x_hi += 0.04 * (x_hi - x_lo)
+    if chart.points:  # room for the markers drawn beside a check's budget, one per arm
+        x_hi += (0.03 + 0.015 * len(chart.arms)) * (x_hi - x_lo)
     ys: list[float] = []
     for _, _, seeds, band in arms:
         ys += [float(v) for _, _, y in seeds for v in y]
@@ -437,7 +437,7 @@ def _draw_points(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[st
                        f'<title>{escape(p.check)}: expected {format_value(p.value)}</title></path>')
         if p.observed is not None and all(v is not None and math.isfinite(v) for v in p.observed):
             v, lo, hi = p.observed
-            ox = x + 9
+            ox = x + 9 + 6 * list(colours).index(p.arm) if p.arm in colours else x + 9  # arms side by side
             out.append(f'<g class="observed"><line x1="{ox:.1f}" y1="{f.py(lo):.1f}" x2="{ox:.1f}" y2="{f.py(hi):.1f}" '
                        f'stroke="{c}" stroke-width="2"/><circle cx="{ox:.1f}" cy="{f.py(v):.1f}" r="2.8" fill="{c}"/>'
                        f'<title>{escape(p.check)}: ours {format_value(v)} [{format_value(lo)}, {format_value(hi)}]</title></g>')
