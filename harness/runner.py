@@ -20,6 +20,7 @@ from pathlib import Path
 
 from harness import checkpoint as ckpt
 from harness import provenance
+from harness.live import LiveRecorder
 from harness.malloc import keep_freed_memory
 from harness.trainer import Diverged
 from protocols.settings import RunSettings
@@ -307,6 +308,7 @@ class _RunLoop:
         self.eval_log = CsvLog(self.run_dir / "eval.csv", EVAL_COLUMNS)
         self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
         self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet)
+        self.live = LiveRecorder.for_run(self.spec, self.run_dir, self.trainer.env_steps)  # --live: None unless asked
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
@@ -384,6 +386,8 @@ class _RunLoop:
         self.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                           "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
         self.eval_log.write(self.last_eval)
+        if self.live:
+            self.live.on_eval(self.last_eval)
         self.ls.next_eval += self.settings.eval_every_frames
 
     def log_train(self) -> None:
@@ -398,6 +402,8 @@ class _RunLoop:
                    updates_per_s=(trainer.updates - self.last_updates) / dt,
                    **trainer.cost)
         self.train_log.write(row)
+        if self.live:
+            self.live.on_train_row(row)
         ls.acc.clear()
         self.last_t, self.last_steps, self.last_updates = now, trainer.env_steps, trainer.updates
         ls.next_log += self.settings.train_log_every_frames
@@ -410,6 +416,9 @@ class _RunLoop:
                                           "spec_key": self.spec.key, "settings_hash": self.spec.settings_hash})
 
     def close_all(self) -> None:
+        if self.live:
+            self.live.close()
+            self.live = None
         self.progress.close()
         self.eval_log.close()
         self.train_log.close()
@@ -420,6 +429,9 @@ class _RunLoop:
         """Close the logs, checkpoint a finished run (a longer budget continues from it) and
         write done.json; returns the status."""
         trainer = self.trainer
+        if self.live:
+            self.live.close()
+            self.live = None
         self.progress.close()
         self.eval_log.close()
         self.train_log.close()

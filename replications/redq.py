@@ -19,6 +19,7 @@ from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
 from harness.runner import RunSpec
 from protocols.settings import RunSettings
+from replications.droq import cost_figures
 
 ENV_SETTINGS = frozenset({"full_observation"})
 """Env settings a protocol may give; anything else is a typo, refused at plan time."""
@@ -56,13 +57,21 @@ def _probe(spec: RunSpec) -> tuple[int, int, tuple]:
     return dims.obs_dim, dims.action_dim, dims.action_bounds
 
 
+class REDQTrainer(OffPolicyTrainer):
+    """The standard off-policy trainer, plus its cost figures (parameters, peak RSS) in done.json,
+    as DroQ's trainer gives them, so the report's cost table has no gaps."""
+
+    def final_figures(self) -> dict:
+        return cost_figures(self, self.agent)
+
+
 def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
     cfg = agent_config(spec)
     obs_dim, action_dim, bounds = _probe(spec)
     agent = SACAgent(obs_dim, action_dim, cfg, seed=spec.seed, action_bounds=bounds)
     replay_device = spec.device if torch.device(spec.device).type == "cuda" else "cpu"
-    return OffPolicyTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
-                            RunSettings.of(spec.settings), spec.seed, replay_device)
+    return REDQTrainer(env_factory(spec), agent, replay_config(spec, obs_dim, action_dim),
+                       RunSettings.of(spec.settings), spec.seed, replay_device)
 
 
 def plan_figures(spec: RunSpec) -> dict:
