@@ -14,6 +14,7 @@ import pytest
 from harness.runner import RunSpec, execute
 from replicate import paper_sweep
 from harness import live
+from harness.trainer import Trainer
 
 
 def _print(path: Path) -> str:
@@ -22,7 +23,7 @@ def _print(path: Path) -> str:
     return p.stdout
 
 
-class Tiny:
+class Tiny(Trainer):
     """A trainer of the runner's shape: 250 env steps a step, a loss that falls."""
 
     action_repeat = 1
