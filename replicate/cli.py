@@ -9,18 +9,26 @@ from pathlib import Path
 import protocols
 from benchmarks import BENCHMARKS, run_benchmark
 from envs.gl import GLMissing
+from harness import provenance
 from harness.malloc import keep_freed_memory
 from harness.runner import Interrupted
 from replicate import doctor, nightly, paper_sweep
-from replicate.usage import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Parser, UsageError, resolve_device
+from replicate.usage import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, HelpShown, Parser, UsageError,
+                             resolve_device)
 from replications import PAPERS
 from reports import history
 from reports import report as rep
 
 
 def cmd_report(argv: list[str]) -> int:
-    p = Parser(prog="replicate report", description="write the report for the sweep(s) under DIR")
-    p.add_argument("dir")
+    p = Parser(prog="replicate report",
+               description="Write report.md, report.json and report.rrd for every sweep (PAPER/TIER) under DIR:\n"
+                           "the protocol's checks with their verdicts, derived arms (--set) against their base arm,\n"
+                           "and a warning when the runs were made under different package versions. Exit 1 when a\n"
+                           "required check reads not replicated, a run failed or (--against) a row regressed.",
+               examples=["replicate report runs", "replicate report runs/drqv2/ci",
+                         "replicate report nightly/2026-12-16 --against nightly/2026-12-15"])
+    p.add_argument("dir", help="a sweep root, or a PAPER or PAPER/TIER directory below it")
     p.add_argument("--against", help="compare with another sweep (regressions exit 1)")
     a = p.parse_args(argv)
     root = Path(a.dir)
@@ -43,6 +51,8 @@ def cmd_report(argv: list[str]) -> int:
 
 
 def cmd_list(argv: list[str]) -> int:
+    Parser(prog="replicate list", description="List every paper with its arms, tiers (tasks, seeds, budget) and tasks.",
+           examples=["replicate list"]).parse_args(argv)
     for paper in sorted(PAPERS):
         proto = PAPERS[paper].protocol()
         print(f"{paper}: {proto.title}")
@@ -55,7 +65,8 @@ def cmd_list(argv: list[str]) -> int:
 
 
 def cmd_bench(argv: list[str]) -> int:
-    p = Parser(prog="replicate bench", description="throughput benchmarks; JSON on stdout")
+    p = Parser(prog="replicate bench", description="Run one throughput benchmark; its figures go to stdout as JSON.",
+               examples=["replicate bench drqv2-update", "replicate bench redq-update --device cuda"])
     p.add_argument("name", help=", ".join(sorted(BENCHMARKS)))
     p.add_argument("--device", default="cpu")
     a = p.parse_args(argv)
@@ -69,18 +80,51 @@ COMMANDS = {"list": cmd_list, "report": cmd_report, "doctor": doctor.main, "benc
             "nightly": nightly.main}
 
 
+HELP = """replicate: run a paper's replication protocol and report, check by check, whether its
+numbers were reproduced (docs/DESIGN.md is the contract).
+
+usage: replicate COMMAND [options]      (replicate COMMAND --help for each command's options)
+
+commands:
+  PAPER        run a paper's sweep: {papers}
+  list         papers, arms, tiers, tasks
+  report DIR   the report for the sweep(s) under DIR (exit 1: a required check failed, a regression)
+  nightly      every paper's ci and nightly tiers, history, comparison with the last good night
+  doctor       GL backend runs will use, render rate and its health, torch device, versions
+  bench NAME   throughput benchmarks; JSON on stdout
+
+examples:
+  replicate drqv2 --tier ci --dry-run               the plan and its estimated wall time
+  replicate drqv2 --tier ci --workers 2             run the ci tier, then write its report
+  replicate drqv2 --tier ci --set agent.lr=3e-4     a derived arm, drqv2+lr=3e-4, beside drqv2
+  replicate report runs                             rebuild every report under runs/
+  replicate doctor                                  what a run on this machine will use
+
+exit status: 0 done; 1 a run failed or a required check did not hold; 2 bad input (one line on
+stderr); 130 interrupted after the checkpoint was written."""
+
+
+def version() -> str:
+    v = provenance.versions()
+    return f"replicate-rl {v['replicate-rl']} (commit {provenance.git_commit()}; python {v['python']}, torch {v['torch']})"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     keep_freed_memory()
     if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__.split("\n")[0].strip("`"))
-        print("usage: replicate list | PAPER [options] | report DIR [--against DIR] | doctor | bench NAME | nightly")
+        print(HELP.format(papers=", ".join(sorted(PAPERS))), file=sys.stdout if argv else sys.stderr)
         return EXIT_OK if argv else EXIT_USAGE
+    if argv[0] in ("-V", "--version"):
+        print(version())
+        return EXIT_OK
     try:
         cmd, rest = argv[0], argv[1:]
         if cmd in COMMANDS:
             return COMMANDS[cmd](rest)
         return paper_sweep.cmd_paper(cmd, rest)
+    except HelpShown as e:
+        return e.status
     except UsageError as e:
         print(f"replicate: error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -13,6 +13,34 @@ import sys
 
 from envs.gl import DEBIAN_PACKAGES, available_backends
 from harness import provenance
+from replicate.usage import Parser
+
+HEALTHY_RENDER = {"ci": ("48px_shadow_1024", 150.0), "nightly": ("84px_shadow_1024", 300.0),
+                  "paper": ("84px_shadow_1024", 300.0)}
+"""Per tier, the probe figure it renders at and the rate (frames/s) it is healthy at: on the ci tier
+(CPU) rendering then takes under a tenth of the updates' time (README: 12.5k renders against 6k
+updates at 0.115 s); on the GPU tiers, where an update takes milliseconds, rendering is the loop's
+bound and 300 frames/s keeps a 100k-frame run's rendering (evaluations included) near 6 minutes."""
+
+
+def backend_in_use(found: list[str]) -> str:
+    """What a run will use: MUJOCO_GL when set, else the first headless backend found."""
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen:
+        return f"{chosen} (MUJOCO_GL is set)"
+    return f"{found[0]} (MUJOCO_GL unset: the first found; set MUJOCO_GL to choose)" if found else "none"
+
+
+def render_health(rates: dict) -> list[str]:
+    """One line per tier: the rate it renders at, and whether that is healthy for it."""
+    out = []
+    for tier, (probe, need) in HEALTHY_RENDER.items():
+        rate = rates.get(probe)
+        if rate is None:
+            continue
+        word = "healthy" if rate >= need else "SLOW (rendering will bound the run; check the GL backend and drivers)"
+        out.append(f"tier {tier}: {rate:g} frames/s at {probe.replace('_', ' ')} ({word}; healthy at >= {need:g})")
+    return out
 
 _PROBE = r"""
 import json, os, sys, time
@@ -24,10 +52,13 @@ for size, shadow in ((84, None), (84, 1024), (48, 1024)):
                            shadow_size=shadow), seed=0)
     env.reset(seed=0)
     env.step(env.action_space.sample())
-    n, t = 30, time.perf_counter()
-    for _ in range(n):
-        env.step(env.action_space.sample())
-    out[f"{size}px_shadow_{shadow or 'model'}"] = round(n / (time.perf_counter() - t), 1)
+    best = 0.0
+    for _ in range(3):  # the best of three rounds: a shared machine's neighbours only slow a round down
+        n, t = 20, time.perf_counter()
+        for _ in range(n):
+            env.step(env.action_space.sample())
+        best = max(best, n / (time.perf_counter() - t))
+    out[f"{size}px_shadow_{shadow or 'model'}"] = round(best, 1)
     env.close()
 print(json.dumps(out))
 """
@@ -48,6 +79,12 @@ def render_rates(backend: str) -> dict | str:
 
 
 def main(argv: list[str]) -> int:
+    Parser(prog="replicate doctor",
+           description="Measure what a run on this machine will use: the GL backend (probed in a subprocess\n"
+                       "each) and its render rate, with whether it is healthy for each tier; the torch device\n"
+                       "and threads; package versions. JSON on stdout, one-line verdicts on stderr; exit 2\n"
+                       "when no GL backend can render.",
+           examples=["replicate doctor", "MUJOCO_GL=osmesa replicate doctor"]).parse_args(argv)
     import torch
 
     report: dict = {"versions": provenance.versions(), "machine": provenance.machine(),
@@ -65,6 +102,9 @@ def main(argv: list[str]) -> int:
               file=sys.stderr)
     for b in found:
         report["gl"][f"{b}_frames_per_s"] = render_rates(b)
+    report["gl"]["runs_will_use"] = backend_in_use(found)
+    in_use = report["gl"].get(f"{report['gl']['runs_will_use'].split()[0]}_frames_per_s")
+    report["gl"]["render_health"] = render_health(in_use) if isinstance(in_use, dict) else []
     print(json.dumps(report, indent=2))
     rates = {b: report["gl"].get(f"{b}_frames_per_s") for b in found}
     usable = {b: r for b, r in rates.items() if isinstance(r, dict)}
@@ -73,4 +113,7 @@ def main(argv: list[str]) -> int:
         print("doctor: no GL backend could render; see the errors above", file=sys.stderr)
     for b, r in usable.items():
         print(f"doctor: {b}: " + ", ".join(f"{k} {v} frames/s" for k, v in r.items()), file=sys.stderr)
+    print(f"doctor: runs will use GL backend {report['gl']['runs_will_use']}", file=sys.stderr)
+    for line in report["gl"]["render_health"]:
+        print(f"doctor: {line}", file=sys.stderr)
     return 0 if ok else 2

@@ -17,7 +17,11 @@ def main(argv: list[str]) -> int:
     """`replicate nightly`: every paper's nightly tier and its full ci tier (per-commit CI runs some
     ci tiers only at a smoke budget, so their learning gates are run here), each with its report,
     history and comparison with the last good night."""
-    p = Parser(prog="replicate nightly", description="run every paper's nightly and ci tiers and compare")
+    p = Parser(prog="replicate nightly",
+               description="Run every paper's nightly tier and its full ci tier into OUT/DATE, write each report,\n"
+                           "append a row per (arm, task) to the history CSV and compare with the last good night\n"
+                           "(exit 1 on a regression or a required check that does not hold).",
+               examples=["replicate nightly", "replicate nightly --papers drqv2 redq --tiers ci --out /data/nightly"])
     p.add_argument("--papers", nargs="+", default=sorted(PAPERS))
     p.add_argument("--tiers", nargs="+", default=["ci", "nightly"], choices=["ci", "nightly"])
     p.add_argument("--out", default="nightly")

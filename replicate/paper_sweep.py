@@ -16,7 +16,15 @@ from reports import report as rep
 
 
 def _paper_parser(paper: str) -> argparse.ArgumentParser:
-    p = Parser(prog=f"replicate {paper}", description=f"run the {paper} sweep")
+    p = Parser(prog=f"replicate {paper}",
+               description=f"Run {paper}'s sweep: plan the tier's runs (arms x tasks x seeds), print the plan with\n"
+                           "its estimated wall time on this machine, run them on a backend (finished runs are\n"
+                           "skipped, interrupted ones resume) and write the report next to the runs.",
+               examples=[f"replicate {paper} --tier ci --dry-run",
+                         f"replicate {paper} --tier ci --workers 2",
+                         f"replicate {paper} --tier nightly --device cuda --seeds 0-1",
+                         f"replicate {paper} --tier ci --set agent.lr=3e-4   (a derived arm beside the base arm)",
+                         f"replicate {paper} --tier paper --backend slurm --partition gpu"])
     p.add_argument("--tier", default="paper", choices=["ci", "nightly", "paper"], help="protocol tier")
     p.add_argument("--budget", help="env steps per run (frames, before action repeat): 100k, 1M, 2.5e5, 500_000")
     p.add_argument("--arms", nargs="+", help="arms to run (default: the tier's)")
@@ -33,6 +41,14 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="resume interrupted runs (always done; kept for scripts)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and exit")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
+                   help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
+                        "named by the change (drqv2+lr=3e-4) beside its base arm")
+    p.add_argument("--arm-file", help="a TOML file of [env]/[agent]/[run] changes: a derived arm named BASE+STEM")
+    p.add_argument("--plan-detail", action="store_true", help="list every run in the plan (default: a table "
+                                                              "by arm and task when there are many)")
+    p.add_argument("--no-estimate", action="store_true", help="skip the short measurement behind the wall-time "
+                                                              "estimate")
     return p
 
 

@@ -14,9 +14,31 @@ class UsageError(Exception):
     pass
 
 
+class HelpShown(Exception):
+    """``--help`` (or ``--version``) was answered: the command returns this status without running."""
+
+    def __init__(self, status: int = 0) -> None:
+        super().__init__(status)
+        self.status = status
+
+
 class Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting: bad input is UsageError (one line, exit 2),
+    ``--help`` is HelpShown (exit 0, nothing run). ``examples`` are printed under the options."""
+
+    def __init__(self, *args, examples: list[str] | None = None, **kwargs) -> None:
+        if examples:
+            kwargs["epilog"] = "examples:\n" + "\n".join(f"  {e}" for e in examples)
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # one line, exit 2 (argparse prints usage and a second line)
         raise UsageError(message)
+
+    def exit(self, status: int = 0, message: str | None = None):
+        if message:
+            print(message, end="")
+        raise HelpShown(status)
 
 
 def parse_seeds(items: list[str] | None) -> tuple[int, ...] | None:
