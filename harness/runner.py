@@ -55,6 +55,8 @@ class RunSpec:
     run_dir: str
     device: str = "cpu"
     learner: str | None = None
+    derived: dict | None = None
+    """A derived arm's base arm, delta and delta hash (``protocols.variants``); None for the paper's arms."""
 
     @property
     def key(self) -> str:
@@ -448,7 +450,7 @@ def write_manifest(spec: RunSpec, run_dir: Path, action_repeat: int) -> None:
         "seed": spec.seed, "budget": spec.budget, "env_steps": spec.budget,
         "agent_steps": agent_steps_for(spec.budget, action_repeat), "action_repeat": action_repeat,
         "settings": spec.settings, "settings_hash": spec.settings_hash, "protocol_sha256": spec.protocol_sha,
-        "learner": spec.learner, "git_commit": provenance.git_commit(), "versions": provenance.versions(),
+        "learner": spec.learner, "derived": spec.derived, "git_commit": provenance.git_commit(), "versions": provenance.versions(),
         "device": spec.device, "device_name": provenance.device_name(spec.device), "gl_backend": gl,
         "machine": provenance.machine(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     })

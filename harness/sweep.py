@@ -35,28 +35,35 @@ class PlannedRun:
 
 def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: list[str] | None = None,
          tasks: list[str] | None = None, seeds: tuple[int, ...] | None = None,
-         device: str = "cpu") -> tuple[protocols.Protocol, list[PlannedRun]]:
+         device: str = "cpu", variant=None) -> tuple[protocols.Protocol, list[PlannedRun]]:
     """Every run of ``paper``'s ``tier`` (or the arms, tasks and seeds asked for), resolved and
-    sized; RunError names the first bad name or a run its paper refuses."""
+    sized; RunError names the first bad name or a run its paper refuses. With a ``variant``
+    (``protocols.variants.Variant``), each arm's derived arm follows it, the delta applied last."""
     proto = paper.protocol()
     _check_names(proto, tier, arms, tasks)
     t = proto.tiers[tier]
     runs = []
-    for arm in arms or t.arms:
+    arm_list = [(a, a, None) for a in arms or t.arms]
+    if variant is not None:
+        arm_list = [x for a, _, _ in arm_list for x in ((a, a, None), (variant.arm(a), a, variant))]
+    for arm, base, var in arm_list:
         for task in tasks or t.tasks:
-            settings = proto.resolve(tier, arm, task).as_dict()
+            resolved = proto.resolve(tier, base, task)
+            settings = (resolved.merged(var.delta) if var else resolved).as_dict()
             b = budget if budget is not None else proto.budget(tier, task)
             for seed in seeds if seeds is not None else t.seeds:
                 run_dir = Path(out) / paper.name / tier / arm / task / f"seed_{seed}"
                 spec = RunSpec(paper=paper.name, tier=tier, arm=arm, task=task, seed=int(seed), budget=int(b),
                                settings=settings, settings_hash=protocols.settings_hash({"settings": settings}),
                                protocol_sha=proto.sha256, run_dir=str(run_dir.resolve()), device=device,
-                               learner=proto.arms[arm].learner)
+                               learner=proto.arms[base].learner, derived=var.record(base) if var else None)
                 ar = int(settings["env"].get("action_repeat", 1))
                 steps = agent_steps_for(spec.budget, ar)
                 try:
                     figures = paper.plan_figures(spec)
                 except ValueError as e:
+                    if var:
+                        raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None
                     raise RunError(f"{spec.key}: {e}") from None
                 runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"]))
     return proto, runs

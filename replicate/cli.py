@@ -18,6 +18,7 @@ from replicate.usage import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE,
 from replications import PAPERS
 from reports import history
 from reports import report as rep
+from reports import versions
 
 
 def cmd_report(argv: list[str]) -> int:
@@ -40,6 +41,9 @@ def cmd_report(argv: list[str]) -> int:
     code = EXIT_OK
     for d in dirs:
         report = rep.write(d)
+        mix = versions.warning(report.get("version_mix", {}))
+        if mix:
+            print(f"replicate: warning: {d}: {mix}", file=sys.stderr)
         s = report["summary"]
         print(f"{report['paper']}/{report['tier']}: {s['replicated']} replicated, {s['not_replicated']} not "
               f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks; {d / 'report.md'}")

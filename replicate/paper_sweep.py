@@ -10,6 +10,7 @@ from pathlib import Path
 from harness import sweep
 from harness.backends import BackendOptions
 from harness.runner import RunError, prepare
+from protocols import variants
 from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
 from replications import PAPERS
 from reports import report as rep
@@ -75,7 +76,11 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         except OSError as e:
             raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
     try:
-        proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device)
+        variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
+    except variants.VariantError as e:
+        raise UsageError(str(e)) from None
+    try:
+        proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
         sweep.print_plan(proto, runs, file=sys.stdout if a.dry_run else sys.stderr)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:

@@ -21,7 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
-from reports import stats
+from reports import stats, variants, versions
 from reports.rrd import write_rrd
 from reports.svg import learning_curve_svg
 
@@ -361,6 +361,8 @@ def build(tier_dir: Path) -> dict:
         "costs": _costs(runs),
         "summary": _summary(rows),
         "checks": rows,
+        "version_mix": versions.mixed(runs),
+        "variants": variants.compare(runs, proto),
     }
 
 
@@ -513,7 +515,7 @@ def render_md(report: dict, curves: dict) -> str:
         f"- runs: {report['runs']['total']} ({', '.join(f'{k} {v}' for k, v in report['runs'].items() if k != 'total')})",
         f"- generated {report['generated']} at commit {report['commit']}; runs made at {', '.join(report['run_commits'])}; "
         f"protocol {report['protocol_sha256']}; device {report['device']}",
-    ]
+    ] + versions.markdown(report.get("version_mix", {}))
     for arm, agg in report.get("aggregate", {}).items():
         lines.append(f"- {arm}: IQM of scores normalized by the paper's value, across {agg['tasks']} task/budget "
                      f"cells: {_fmt(agg['normalized_iqm'], 3)} [{_fmt(agg['ci95'][0], 3)}, {_fmt(agg['ci95'][1], 3)}] "
@@ -550,6 +552,7 @@ def render_md(report: dict, curves: dict) -> str:
             lines.append(f"| {row['id']} | {exp} | {row.get('judged', '')} | {o.get('display', '')} ({_seed_cell(o)}) | "
                          f"{o.get('interval', '')} | {verdict} | {row['reason']} |")
         lines.append("")
+    lines += variants.markdown(report.get("variants", []))
     if report.get("q_bias"):
         lines += ["## Normalized Q bias at the last evaluation", "",
                   "(Q(s,a) - discounted return) / |mean discounted return| along one evaluation episode, mean "

@@ -56,22 +56,26 @@ def interrupting(build, at_env_steps: int):
 
 
 def write_run(root, paper: str, tier: str, arm: str, task: str, seed: int, curve, status: str = "ok",
-              budget: int | None = None, reached: int | None = None) -> Path:
+              budget: int | None = None, reached: int | None = None, derived: dict | None = None,
+              versions: dict | None = None) -> Path:
     """One run directory in the contract's format (manifest.json, eval.csv, done.json) for a
     synthetic curve of (env_steps, return_mean) pairs, so a report can be tested on a sweep whose
     right answer is known. ``status`` "running" writes no done.json; ``reached`` defaults to the
-    last evaluation (a diverged run stops there)."""
+    last evaluation (a diverged run stops there). ``derived``: a derived arm's record (base_arm,
+    delta), as ``protocols.variants.Variant.record`` makes it; ``versions``: the manifest's."""
     import json
 
     proto = protocols.load_paper(paper)
-    settings = proto.resolve(tier, arm, task).as_dict()
+    resolved = proto.resolve(tier, derived["base_arm"] if derived else arm, task)
+    settings = (resolved.merged(derived.get("delta", {})) if derived else resolved).as_dict()
     budget = int(budget if budget is not None else curve[-1][0])
     d = Path(root) / paper / tier / arm / task / f"seed_{seed}"
     d.mkdir(parents=True, exist_ok=True)
     (d / "manifest.json").write_text(json.dumps({
         "paper": paper, "tier": tier, "arm": arm, "task": task, "seed": seed, "budget": budget,
         "action_repeat": int(settings["env"].get("action_repeat", 1)), "settings": settings,
-        "git_commit": "test", "versions": {"torch": "x"}, "device_name": "cpu"}))
+        "git_commit": "test", "versions": versions or {"torch": "x"}, "device_name": "cpu",
+        **({"derived": derived} if derived else {})}))
     rows = ["env_steps,agent_steps,updates,return_mean,return_std,episodes,wall_s"]
     rows += [f"{int(f)},{int(f)},{int(f)},{v},1.0,5,{i}" for i, (f, v) in enumerate(curve)]
     (d / "eval.csv").write_text("\n".join(rows) + "\n")
