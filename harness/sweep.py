@@ -114,16 +114,44 @@ def check_memory(runs: list[PlannedRun], workers: int, device: str) -> None:
                        "budget or replay_size")
 
 
-def print_plan(proto, runs: list[PlannedRun], file=None) -> None:
+PLAN_LINES = 12
+"""Plans of at most this many runs list every run; larger ones a table by arm and task (``detail``)."""
+
+
+def print_plan(proto, runs: list[PlannedRun], file=None, detail: bool | None = None) -> None:
+    """The plan's head line, then every run (``detail``, or a plan of at most PLAN_LINES runs) or
+    one row per (arm, task) with its seeds."""
     file = file or sys.stdout
     total_env = sum(r.env_steps for r in runs)
     total_agent = sum(r.agent_steps for r in runs)
     print(f"{proto.name}: {len(runs)} run(s); {format_steps(total_env)} env steps (frames), "
           f"{format_steps(total_agent)} agent steps in all", file=file)
+    if detail or (detail is None and len(runs) <= PLAN_LINES):
+        for r in runs:
+            print(f"  {r.spec.key}: {format_steps(r.env_steps)} env steps = {format_steps(r.agent_steps)} agent "
+                  f"steps x action repeat {r.action_repeat}; {format_steps(r.updates)} updates; replay "
+                  f"{r.replay_bytes / 2**20:.0f} MiB", file=file)
+        return
+    groups: dict[tuple[str, str], list[PlannedRun]] = {}
     for r in runs:
-        print(f"  {r.spec.key}: {format_steps(r.env_steps)} env steps = {format_steps(r.agent_steps)} agent "
-              f"steps x action repeat {r.action_repeat}; {format_steps(r.updates)} updates; replay "
-              f"{r.replay_bytes / 2**20:.0f} MiB", file=file)
+        groups.setdefault((r.spec.arm, r.spec.task), []).append(r)
+    rows = [("arm", "task", "seeds", "env steps", "agent steps", "repeat", "updates", "replay")]
+    for (arm, task), rs in groups.items():
+        r = rs[0]
+        rows.append((arm, task, _seed_text([x.spec.seed for x in rs]), format_steps(r.env_steps),
+                     format_steps(r.agent_steps), str(r.action_repeat), format_steps(r.updates),
+                     f"{r.replay_bytes / 2**20:.0f} MiB"))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip(), file=file)
+    print(f"  ({len(groups)} arm x task rows, seeds per row; --plan-detail lists every run)", file=file)
+
+
+def _seed_text(seeds: list[int]) -> str:
+    s = sorted(seeds)
+    if s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
+        return f"{s[0]}-{s[-1]}"
+    return ",".join(map(str, s))
 
 
 def execute_one(build_trainer: Callable[[RunSpec], Trainer], job: Job) -> str:

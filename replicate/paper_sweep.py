@@ -4,10 +4,11 @@ backend and write its report."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-from harness import sweep
+from harness import estimate, sweep
 from harness.backends import BackendOptions
 from harness.runner import RunError, prepare
 from protocols import variants
@@ -81,10 +82,15 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         raise UsageError(str(e)) from None
     try:
         proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
-        sweep.print_plan(proto, runs, file=sys.stdout if a.dry_run else sys.stderr)
+        plan_out = sys.stdout if a.dry_run else sys.stderr
+        sweep.print_plan(proto, runs, file=plan_out, detail=True if a.plan_detail else None)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:
         raise UsageError(str(e)) from None
+    skip = a.no_estimate or os.environ.get("REPLICATE_NO_ESTIMATE", "") not in ("", "0")
+    est = None if skip else estimate.estimate(runs, PAPERS[paper].build_trainer, workers, a.backend)
+    for line in estimate.summary(runs, est, workers, a.backend, device, a.tier):
+        print(line, file=plan_out, flush=True)
     if a.dry_run:
         return EXIT_OK
     for r in runs:  # refuse protocol mismatches before any run starts

@@ -1,0 +1,248 @@
+"""What a sweep will cost before it starts: the plan's summary and its wall time on this machine.
+
+The estimate rests on a short measurement of one run per arm (the first planned task): its
+trainer is built at a tiny budget, stepped through a short seed phase (the seconds per env step,
+rendering and acting included, its first half not counted: the first reset,
+rendering and caches warm up there) and then a few gradient updates (after one
+to warm up) (the seconds per update, beyond
+the env steps taken meanwhile), with the thread count a run of this sweep will have. Measurements
+are cached per machine, device, package versions, threads and resolved settings
+(``$REPLICATE_CACHE``, default ``~/.cache/replicate-rl/estimates.json``), so a second plan costs
+nothing. A run's time is then::
+
+    env_steps x s/frame + updates x s/update + evaluations x eval_episodes x EPISODE_FRAMES x s/frame
+
+(evaluation episodes taken as ``EPISODE_FRAMES`` long, the DMC and MuJoCo limit: an upper bound
+for tasks that end sooner), and the sweep's is the runs spread over the workers, longest first.
+``REPLICATE_NO_ESTIMATE=1`` (or ``--no-estimate``) skips the measurement.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from harness import provenance
+
+EPISODE_FRAMES = 1000
+WARN_HOURS = 24.0
+MEASURE_SECONDS = 30.0
+"""Wall-clock cap of one arm's measurement (trainer construction not counted)."""
+SEED_AGENT_STEPS = 32
+"""Agent steps of the measurement's seed phase (before its first update), at most the run's own."""
+UPDATES = 3
+MAX_ARMS = 4
+"""Arms measured; any others take the mean of those measured."""
+
+
+@dataclass(frozen=True)
+class Measurement:
+    frame_s: float
+    """Seconds per env step (frame) outside updates: env, rendering, acting, replay writes."""
+    update_s: float | None
+    """Seconds per gradient update; None when none could be measured in time."""
+    threads: int
+    measured: str
+    """When (ISO time); ``cached`` tells whether this plan measured it."""
+    cached: bool = False
+
+
+def cache_path() -> Path:
+    root = os.environ.get("REPLICATE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "replicate-rl")
+    return Path(root) / "estimates.json"
+
+
+def cache_key(spec, threads: int) -> str:
+    blob = {"machine": provenance.machine(), "versions": provenance.versions(), "threads": threads,
+            "device": provenance.device_name(spec.device), "paper": spec.paper, "task": spec.task,
+            "learner": spec.learner, "settings_hash": spec.settings_hash}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+@contextlib.contextmanager
+def _threads(n: int):
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(max(1, n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -> Measurement:
+    """Time a short seed phase and ``UPDATES`` updates of ``spec``'s trainer (in a scratch directory)."""
+    run = dict(spec.settings["run"])
+    most = SEED_AGENT_STEPS * int(spec.settings["env"].get("action_repeat", 1))
+    seed = min(int(run.get("seed_frames", 0) or 0), most) or most
+    run.update(seed_frames=seed, random_steps=min(int(run.get("random_steps", 0) or 0), seed))
+    with tempfile.TemporaryDirectory(prefix="replicate-estimate-") as tmp, _threads(threads):
+        small = replace(spec, budget=seed + 20_000, settings={**spec.settings, "run": run}, run_dir=tmp)
+        trainer = build_trainer(small)
+        try:
+            start = time.perf_counter()
+            seen = []  # (frames, seconds) of each seed-phase step; the first half warms up (reset, GL, caches)
+            while trainer.updates == 0 and time.perf_counter() - start < max_s / 2:
+                t, f = time.perf_counter(), trainer.env_steps
+                trainer.step()
+                if trainer.updates == 0:
+                    seen.append((trainer.env_steps - f, time.perf_counter() - t))
+            late = seen[len(seen) // 2:] or seen
+            frame_s = sum(t for _, t in late) / max(1, sum(f for f, _ in late))
+            u_first = trainer.updates
+            while trainer.updates <= u_first and time.perf_counter() - start < max_s:  # one update to warm up
+                trainer.step()
+            t1, frames1, u0 = time.perf_counter(), trainer.env_steps, trainer.updates
+            while trainer.updates < u0 + UPDATES and time.perf_counter() - start < max_s:
+                trainer.step()
+            t2 = time.perf_counter()
+            updates = trainer.updates - u0
+            frames2 = trainer.env_steps - frames1
+            update_s = max(0.0, (t2 - t1) - frames2 * frame_s) / updates if updates else None
+        finally:
+            trainer.close()
+    return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+
+
+def measured(build_trainer, spec, threads: int) -> Measurement:
+    """``measure``, through the cache."""
+    path, key = cache_path(), cache_key(spec, threads)
+    try:
+        cache = json.loads(path.read_text())
+    except (OSError, ValueError):
+        cache = {}
+    if isinstance(cache.get(key), dict):
+        with contextlib.suppress(TypeError):
+            return Measurement(**{**cache[key], "cached": True})
+    m = measure(build_trainer, spec, threads)
+    cache[key] = {k: v for k, v in dataclasses.asdict(m).items() if k != "cached"}
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(cache, indent=1) + "\n")
+        os.replace(tmp, path)
+    return m
+
+
+def run_seconds(run, m: Measurement) -> float:
+    """One planned run's wall time from a measurement (see the module's formula)."""
+    s = run.spec.settings["run"]
+    every = int(s.get("eval_every_frames", 10_000)) or run.env_steps
+    evals = run.env_steps // every + 1
+    eval_frames = evals * int(s.get("eval_episodes", 10)) * EPISODE_FRAMES
+    return (run.env_steps + eval_frames) * m.frame_s + run.updates * (m.update_s or 0.0)
+
+
+def makespan(seconds: list[float], slots: int) -> float:
+    """Wall time of runs spread over ``slots`` workers, longest first onto the least loaded."""
+    load = [0.0] * max(1, slots)
+    for s in sorted(seconds, reverse=True):
+        i = load.index(min(load))
+        load[i] += s
+    return max(load) if seconds else 0.0
+
+
+def threads_per_run(workers: int, backend: str) -> int:
+    import torch
+
+    if backend == "local" and workers > 1:
+        return max(1, (os.cpu_count() or 1) // workers)
+    return torch.get_num_threads()
+
+
+def estimate(runs: list, build_trainer, workers: int, backend: str) -> dict:
+    """{"per_arm": {arm: Measurement}, "run_s": [...], "sweep_s": float, "left": runs to do,
+    "threads": n} for the runs not yet finished; measurement failures come back as "error"."""
+    from harness.backends import finished
+
+    todo = [r for r in runs if not finished(r.spec.run_dir)]
+    threads = threads_per_run(workers, backend)
+    first: dict[str, object] = {}
+    for r in todo:
+        first.setdefault(r.spec.arm, r.spec)
+    per_arm: dict[str, Measurement] = {}
+    errors = []
+    for arm, spec in list(first.items())[:MAX_ARMS]:
+        try:
+            per_arm[arm] = measured(build_trainer, spec, threads)
+        except Exception as e:  # an estimate must never stop a plan
+            errors.append(f"{arm}: {type(e).__name__}: {e}")
+    out = {"per_arm": per_arm, "left": len(todo), "done": len(runs) - len(todo), "threads": threads,
+           "errors": errors, "run_s": [], "sweep_s": None}
+    if per_arm:
+        mean = Measurement(sum(m.frame_s for m in per_arm.values()) / len(per_arm),
+                           _mean([m.update_s for m in per_arm.values()]), threads, "", True)
+        out["run_s"] = [run_seconds(r, per_arm.get(r.spec.arm, mean)) for r in todo]
+        out["sweep_s"] = makespan(out["run_s"], workers if backend == "local" else 1)
+        out["updates_unmeasured"] = [a for a, m in per_arm.items() if m.update_s is None]
+    return out
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None]
+    return sum(xs) / len(xs) if xs else None
+
+
+def duration(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    if s < 48 * 3600:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} days"
+
+
+def summary(runs: list, est: dict | None, workers: int, backend: str, device: str, tier: str) -> list[str]:
+    """The plan's closing lines: totals, device, the estimate and, over WARN_HOURS, the alternatives."""
+    from harness.sweep import format_steps
+
+    frames = sum(r.env_steps for r in runs)
+    agent = sum(r.agent_steps for r in runs)
+    updates = sum(r.updates for r in runs)
+    biggest = max((r.replay_bytes for r in runs), default=0)
+    at_once = sorted((r.replay_bytes for r in runs), reverse=True)[:max(1, workers if backend == "local" else 1)]
+    arms = sorted({r.spec.arm for r in runs})
+    m = provenance.machine()
+    lines = [
+        f"summary: {len(runs)} run(s) ({len(arms)} arm(s), {len({r.spec.task for r in runs})} task(s), "
+        f"{len({r.spec.seed for r in runs})} seed(s)); {format_steps(frames)} frames = {format_steps(agent)} agent "
+        f"steps; {format_steps(updates)} updates; replay up to {biggest / 2**30:.2f} GiB a run, "
+        f"{sum(at_once) / 2**30:.2f} GiB for {len(at_once)} at once",
+        f"device: {device} ({provenance.device_name(device) if device != 'cpu' else m['cpu']}; {m['cores']} cores), "
+        f"backend {backend}, {workers} worker(s)" + (f", {est['threads']} thread(s) a run" if est else ""),
+    ]
+    if est is None:
+        lines.append("estimate: skipped (--no-estimate or REPLICATE_NO_ESTIMATE)")
+        return lines
+    for e in est["errors"]:
+        lines.append(f"estimate: could not measure {e}")
+    if est["sweep_s"] is None:
+        return lines
+    parts = []
+    for arm, mm in est["per_arm"].items():
+        upd = "updates not measured in time" if mm.update_s is None else f"{mm.update_s:.3g} s an update"
+        parts.append(f"{arm}: {mm.frame_s * 1e3:.3g} ms a frame, {upd} ({'cached' if mm.cached else 'measured now'})")
+    lines.append("measured: " + "; ".join(parts))
+    done = f" ({est['done']} finished, skipped)" if est["done"] else ""
+    longest = max(est["run_s"], default=0.0)
+    where = f"at {workers} worker(s)" if backend == "local" else "one run at a time here (the cluster runs many)"
+    lines.append(f"estimate: about {duration(est['sweep_s'])} on this machine for the {est['left']} run(s) left{done}, "
+                 f"{where}; the longest run about {duration(longest)}"
+                 + (" (a lower bound: updates not measured)" if est.get("updates_unmeasured") else ""))
+    if est["sweep_s"] > WARN_HOURS * 3600:
+        alts = [] if tier == "ci" else ["--tier ci (minutes on 2 CPU cores)"]
+        if not device.startswith("cuda"):
+            alts.append("a GPU (--device cuda)")
+        alts.append("--backend slurm or --backend ray (many runs at once)")
+        lines.append(f"WARNING: this sweep would take about {duration(est['sweep_s'])} here, over {WARN_HOURS:.0f} h; "
+                     f"consider {', '.join(alts)}, or fewer --tasks/--seeds, a smaller --budget")
+    return lines
