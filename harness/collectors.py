@@ -39,6 +39,7 @@ from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
+from harness.progress import eval_episode_done
 from harness.seeding import seed_stream
 from harness.trainer import Trainer
 
@@ -505,6 +506,7 @@ class ParallelCollectorTrainer(Trainer):
                 total, n, done = total + float(reward), n + 1, terminated or truncated
             returns.append(total)
             lengths.append(n)
+            eval_episode_done()
         self.evaluations += 1
         self.cost["eval_s"] += time.perf_counter() - t0
         return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),

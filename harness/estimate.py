@@ -47,7 +47,8 @@ class Measurement:
     frame_s: float
     """Seconds per env step (frame) outside updates: env, rendering, acting, replay writes."""
     update_s: float | None
-    """Seconds per gradient update; None when none could be measured in time."""
+    """Seconds per gradient update (the warm-up update's, an upper bound, when no other fitted in
+    the time); None when none could be measured in time."""
     threads: int
     measured: str
     """When (ISO time); ``cached`` tells whether this plan measured it."""
@@ -97,16 +98,20 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
                     seen.append((trainer.env_steps - f, time.perf_counter() - t))
             late = seen[len(seen) // 2:] or seen
             frame_s = sum(t for _, t in late) / max(1, sum(f for f, _ in late))
-            u_first = trainer.updates
+            u_first, tw, fw = trainer.updates, time.perf_counter(), trainer.env_steps
             while trainer.updates <= u_first and time.perf_counter() - start < max_s:  # one update to warm up
                 trainer.step()
             t1, frames1, u0 = time.perf_counter(), trainer.env_steps, trainer.updates
+            warm = (u0 - u_first, max(0.0, (t1 - tw) - (frames1 - fw) * frame_s))
             while trainer.updates < u0 + UPDATES and time.perf_counter() - start < max_s:
                 trainer.step()
             t2 = time.perf_counter()
             updates = trainer.updates - u0
             frames2 = trainer.env_steps - frames1
-            update_s = max(0.0, (t2 - t1) - frames2 * frame_s) / updates if updates else None
+            if updates:
+                update_s = max(0.0, (t2 - t1) - frames2 * frame_s) / updates
+            else:  # out of time after the warm-up: its update (first-call costs included) is an upper bound
+                update_s = warm[1] / warm[0] if warm[0] else None
         finally:
             trainer.close()
     return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"))

@@ -16,6 +16,7 @@ import torch
 
 from agents.replay import Replay, ReplayConfig
 from protocols.settings import RunSettings
+from harness.progress import eval_episode_done
 from harness.seeding import seed_stream
 from harness.trainer import Diverged, Trainer
 
@@ -106,6 +107,7 @@ class OffPolicyTrainer(Trainer):
                 done = terminated or truncated
                 obs = next_obs
             returns.append(total)
+            eval_episode_done()
             if trace:
                 bias = normalized_q_bias(self.agent, trace, self.discount)
         self.evaluations += 1

@@ -21,6 +21,7 @@ from pathlib import Path
 from harness import checkpoint as ckpt
 from harness import provenance
 from harness.malloc import keep_freed_memory
+from harness.progress import RunProgress as Progress
 from harness.trainer import Diverged
 from protocols.settings import RunSettings
 
@@ -188,46 +189,6 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-class Progress:
-    """tqdm with ETA on a terminal; a plain line every 10% (and at the end) otherwise."""
-
-    def __init__(self, label: str, total: int, start: int, quiet: bool) -> None:
-        self.label, self.total, self.quiet = label, total, quiet
-        self.tty = sys.stderr.isatty() and not quiet
-        self.t0, self.start = time.time(), start
-        self.next_line = start + total // 10
-        self.bar = None
-        if self.tty:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=start, unit="frame", unit_scale=True, desc=label,
-                            dynamic_ncols=True, leave=True)
-
-    def update(self, env_steps: int, info: str = "") -> None:
-        if self.bar is not None:
-            self.bar.n = env_steps
-            if info:
-                self.bar.set_postfix_str(info, refresh=False)
-            self.bar.refresh()
-        elif not self.quiet and env_steps >= self.next_line:
-            self.next_line += max(1, self.total // 10)
-            rate = (env_steps - self.start) / max(time.time() - self.t0, 1e-9)
-            eta = (self.total - env_steps) / rate if rate > 0 else float("inf")
-            print(f"{self.label}: {env_steps}/{self.total} frames, {rate:.0f} frames/s, "
-                  f"ETA {_hms(eta)} {info}", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _hms(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(s)
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-
 # ------------------------------------------------------------------------- the loop
 @dataclass
 class _LoopState:
@@ -308,7 +269,8 @@ class _RunLoop:
         write_manifest(self.spec, self.run_dir, self.trainer.action_repeat)
         self.eval_log = CsvLog(self.run_dir / "eval.csv", EVAL_COLUMNS)
         self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
-        self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet)
+        self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet,
+                                 self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames)
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
@@ -370,6 +332,7 @@ class _RunLoop:
             self.evaluate()
             self.progress.update(trainer.env_steps, f"return {self.last_eval['return_mean']:.1f}")
         metrics = trainer.step()
+        self.progress.update(trainer.env_steps, updates=trainer.updates)
         for k, v in metrics.items():
             if isinstance(v, (int, float)):
                 total, n = ls.acc.get(k, (0.0, 0))
@@ -382,9 +345,11 @@ class _RunLoop:
 
     def evaluate(self) -> None:
         trainer = self.trainer
+        self.progress.begin_eval(trainer.env_steps)
         row = trainer.evaluate()
         self.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                           "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
+        self.progress.end_eval(self.last_eval)
         self.eval_log.write(self.last_eval)
         self.ls.next_eval += self.settings.eval_every_frames
 

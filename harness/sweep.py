@@ -10,8 +10,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
-from harness.backends import Job, Resources, run_jobs
+from harness.backends import Job, Resources, finished, run_jobs
 from harness.paper import Paper
+from harness.progress import SweepProgress
 from harness.runner import RunError, RunSpec, agent_steps_for, execute
 from harness.trainer import Trainer
 from protocols import parse_budget  # noqa: F401  (the CLI's and tests' name for it)
@@ -185,11 +186,10 @@ def run(runs: list[PlannedRun], build_trainer: Callable[[RunSpec], Trainer] | No
     jobs = [Job(key=r.spec.key, run_dir=r.spec.run_dir,
                 payload={"spec": asdict(r.spec), "quiet": quiet or workers > 1}, resources=resources(r))
             for r in runs]
-    done = [0]
+    before = {job.key for job in jobs if finished(job.run_dir)}
+    line = SweepProgress(len(jobs), quiet=quiet)
 
     def on_done(job, status):
-        done[0] += 1
-        if not quiet:
-            print(f"[{done[0]}/{len(jobs)}] {job.key}: {status}", file=sys.stderr, flush=True)
+        line.run_done(job.key, status, skipped=job.key in before or status == "skipped")
 
     return run_jobs(jobs, fn, backend=backend, workers=workers, options=options, on_done=on_done)
