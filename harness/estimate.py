@@ -53,6 +53,8 @@ class Measurement:
     measured: str
     """When (ISO time); ``cached`` tells whether this plan measured it."""
     cached: bool = False
+    update_bound: bool = False
+    """True when ``update_s`` is the warm-up update's (first-call costs included: an upper bound)."""
 
 
 def cache_path() -> Path:
@@ -108,13 +110,14 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
             t2 = time.perf_counter()
             updates = trainer.updates - u0
             frames2 = trainer.env_steps - frames1
+            bound = not updates
             if updates:
                 update_s = max(0.0, (t2 - t1) - frames2 * frame_s) / updates
             else:  # out of time after the warm-up: its update (first-call costs included) is an upper bound
                 update_s = warm[1] / warm[0] if warm[0] else None
         finally:
             trainer.close()
-    return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"), update_bound=bound)
 
 
 def measured(build_trainer, spec, threads: int) -> Measurement:
@@ -226,7 +229,7 @@ def summary(runs: list, est: dict | None, workers: int, backend: str, device: st
         f"backend {backend}, {workers} worker(s)" + (f", {est['threads']} thread(s) a run" if est else ""),
     ]
     if est is None:
-        lines.append("estimate: skipped (--no-estimate or REPLICATE_NO_ESTIMATE)")
+        lines.append("estimate: skipped (--no-estimate, REPLICATE_NO_ESTIMATE, or a real start under --quiet)")
         return lines
     for e in est["errors"]:
         lines.append(f"estimate: could not measure {e}")
@@ -234,7 +237,8 @@ def summary(runs: list, est: dict | None, workers: int, backend: str, device: st
         return lines
     parts = []
     for arm, mm in est["per_arm"].items():
-        upd = "updates not measured in time" if mm.update_s is None else f"{mm.update_s:.3g} s an update"
+        upd = "updates not measured in time" if mm.update_s is None else f"{mm.update_s:.3g} s an update" + (
+            " (the warm-up update's: an upper bound)" if mm.update_bound else "")
         parts.append(f"{arm}: {mm.frame_s * 1e3:.3g} ms a frame, {upd} ({'cached' if mm.cached else 'measured now'})")
     lines.append("measured: " + "; ".join(parts))
     done = f" ({est['done']} finished, skipped)" if est["done"] else ""

@@ -87,7 +87,8 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:
         raise UsageError(str(e)) from None
-    skip = a.no_estimate or os.environ.get("REPLICATE_NO_ESTIMATE", "") not in ("", "0")
+    # A real start under --quiet (CI, nightly, scripts) does not spend the measurement's seconds.
+    skip = a.no_estimate or (a.quiet and not a.dry_run) or os.environ.get("REPLICATE_NO_ESTIMATE", "") not in ("", "0")
     est = None if skip else estimate.estimate(runs, PAPERS[paper].build_trainer, workers, a.backend)
     for line in estimate.summary(runs, est, workers, a.backend, device, a.tier):
         print(line, file=plan_out, flush=True)

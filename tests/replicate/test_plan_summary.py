@@ -98,3 +98,23 @@ def test_measure_times_a_real_trainer_briefly(tmp_path):
 def test_makespan_spreads_runs_over_workers():
     assert estimate.makespan([4, 3, 2, 1], 2) == 5 and estimate.makespan([5], 4) == 5
     assert estimate.makespan([1, 1, 1, 1], 1) == 4
+
+
+def test_a_real_start_prints_the_summary_before_any_run(fake_measure, monkeypatch, tmp_path, capsys):
+    from replicate import paper_sweep
+
+    seen = []
+
+    def fake_run(runs, *a, **k):
+        seen.append(capsys.readouterr().err)  # what was printed before the runs were handed over
+        return {r.spec.key: "ok" for r in runs}
+
+    summary = {"replicated": 0, "not_replicated": 0, "inconclusive": 0, "checks": 0}
+    monkeypatch.setattr(paper_sweep.sweep, "run", fake_run)
+    monkeypatch.setattr(paper_sweep.rep, "write", lambda d: {"summary": summary})
+    monkeypatch.setattr(paper_sweep.rep, "failed", lambda report: False)
+    code = cli.main(["drqv2", "--tier", "ci", "--seeds", "0", "--budget", "4k", "--out", str(tmp_path)])
+    assert code == 0 and len(seen) == 1
+    assert "summary: 1 run(s)" in seen[0] and "estimate: about" in seen[0] and fake_measure
+    code = cli.main(["drqv2", "--tier", "ci", "--seeds", "0", "--budget", "4k", "--out", str(tmp_path), "--quiet"])
+    assert "estimate: skipped" in seen[1] and len(fake_measure) == 1  # scripts (--quiet) do not measure
