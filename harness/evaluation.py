@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from harness.progress import eval_episode_done
 from harness.seeding import seed_stream
 
 
@@ -44,4 +45,5 @@ def run_episodes(env, agent, seed: int, evaluation: int, episodes: int, agent_st
             obs = next_obs
         out.returns.append(total)
         out.lengths.append(n)
+        eval_episode_done()
     return out

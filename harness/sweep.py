@@ -10,8 +10,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
-from harness.backends import Job, Resources, run_jobs
+from harness.backends import Job, Resources, finished, run_jobs
 from harness.paper import Paper
+from harness.progress import SweepProgress
 from harness.runner import RunError, RunSpec, agent_steps_for, execute
 from harness.trainer import Trainer
 from protocols import parse_budget  # noqa: F401  (the CLI's and tests' name for it)
@@ -35,28 +36,35 @@ class PlannedRun:
 
 def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: list[str] | None = None,
          tasks: list[str] | None = None, seeds: tuple[int, ...] | None = None,
-         device: str = "cpu") -> tuple[protocols.Protocol, list[PlannedRun]]:
+         device: str = "cpu", variant=None) -> tuple[protocols.Protocol, list[PlannedRun]]:
     """Every run of ``paper``'s ``tier`` (or the arms, tasks and seeds asked for), resolved and
-    sized; RunError names the first bad name or a run its paper refuses."""
+    sized; RunError names the first bad name or a run its paper refuses. With a ``variant``
+    (``protocols.variants.Variant``), each arm's derived arm follows it, the delta applied last."""
     proto = paper.protocol()
     _check_names(proto, tier, arms, tasks)
     t = proto.tiers[tier]
     runs = []
-    for arm in arms or t.arms:
+    arm_list = [(a, a, None) for a in arms or t.arms]
+    if variant is not None:
+        arm_list = [x for a, _, _ in arm_list for x in ((a, a, None), (variant.arm(a), a, variant))]
+    for arm, base, var in arm_list:
         for task in tasks or t.tasks:
-            settings = proto.resolve(tier, arm, task).as_dict()
+            resolved = proto.resolve(tier, base, task)
+            settings = (resolved.merged(var.delta) if var else resolved).as_dict()
             b = budget if budget is not None else proto.budget(tier, task)
             for seed in seeds if seeds is not None else t.seeds:
                 run_dir = Path(out) / paper.name / tier / arm / task / f"seed_{seed}"
                 spec = RunSpec(paper=paper.name, tier=tier, arm=arm, task=task, seed=int(seed), budget=int(b),
                                settings=settings, settings_hash=protocols.settings_hash({"settings": settings}),
                                protocol_sha=proto.sha256, run_dir=str(run_dir.resolve()), device=device,
-                               learner=proto.arms[arm].learner)
+                               learner=proto.arms[base].learner, derived=var.record(base) if var else None)
                 ar = int(settings["env"].get("action_repeat", 1))
                 steps = agent_steps_for(spec.budget, ar)
                 try:
                     figures = paper.plan_figures(spec)
                 except ValueError as e:
+                    if var:
+                        raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None
                     raise RunError(f"{spec.key}: {e}") from None
                 runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"]))
     return proto, runs
@@ -107,16 +115,44 @@ def check_memory(runs: list[PlannedRun], workers: int, device: str) -> None:
                        "budget or replay_size")
 
 
-def print_plan(proto, runs: list[PlannedRun], file=None) -> None:
+PLAN_LINES = 12
+"""Plans of at most this many runs list every run; larger ones a table by arm and task (``detail``)."""
+
+
+def print_plan(proto, runs: list[PlannedRun], file=None, detail: bool | None = None) -> None:
+    """The plan's head line, then every run (``detail``, or a plan of at most PLAN_LINES runs) or
+    one row per (arm, task) with its seeds."""
     file = file or sys.stdout
     total_env = sum(r.env_steps for r in runs)
     total_agent = sum(r.agent_steps for r in runs)
     print(f"{proto.name}: {len(runs)} run(s); {format_steps(total_env)} env steps (frames), "
           f"{format_steps(total_agent)} agent steps in all", file=file)
+    if detail or (detail is None and len(runs) <= PLAN_LINES):
+        for r in runs:
+            print(f"  {r.spec.key}: {format_steps(r.env_steps)} env steps = {format_steps(r.agent_steps)} agent "
+                  f"steps x action repeat {r.action_repeat}; {format_steps(r.updates)} updates; replay "
+                  f"{r.replay_bytes / 2**20:.0f} MiB", file=file)
+        return
+    groups: dict[tuple[str, str], list[PlannedRun]] = {}
     for r in runs:
-        print(f"  {r.spec.key}: {format_steps(r.env_steps)} env steps = {format_steps(r.agent_steps)} agent "
-              f"steps x action repeat {r.action_repeat}; {format_steps(r.updates)} updates; replay "
-              f"{r.replay_bytes / 2**20:.0f} MiB", file=file)
+        groups.setdefault((r.spec.arm, r.spec.task), []).append(r)
+    rows = [("arm", "task", "seeds", "env steps", "agent steps", "repeat", "updates", "replay")]
+    for (arm, task), rs in groups.items():
+        r = rs[0]
+        rows.append((arm, task, _seed_text([x.spec.seed for x in rs]), format_steps(r.env_steps),
+                     format_steps(r.agent_steps), str(r.action_repeat), format_steps(r.updates),
+                     f"{r.replay_bytes / 2**20:.0f} MiB"))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip(), file=file)
+    print(f"  ({len(groups)} arm x task rows, seeds per row; --plan-detail lists every run)", file=file)
+
+
+def _seed_text(seeds: list[int]) -> str:
+    s = sorted(seeds)
+    if s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
+        return f"{s[0]}-{s[-1]}"
+    return ",".join(map(str, s))
 
 
 def execute_one(build_trainer: Callable[[RunSpec], Trainer], job: Job) -> str:
@@ -150,11 +186,10 @@ def run(runs: list[PlannedRun], build_trainer: Callable[[RunSpec], Trainer] | No
     jobs = [Job(key=r.spec.key, run_dir=r.spec.run_dir,
                 payload={"spec": asdict(r.spec), "quiet": quiet or workers > 1}, resources=resources(r))
             for r in runs]
-    done = [0]
+    before = {job.key for job in jobs if finished(job.run_dir)}
+    line = SweepProgress(len(jobs), quiet=quiet)
 
     def on_done(job, status):
-        done[0] += 1
-        if not quiet:
-            print(f"[{done[0]}/{len(jobs)}] {job.key}: {status}", file=sys.stderr, flush=True)
+        line.run_done(job.key, status, skipped=job.key in before or status == "skipped")
 
     return run_jobs(jobs, fn, backend=backend, workers=workers, options=options, on_done=on_done)

@@ -8,9 +8,10 @@ import os
 import sys
 from pathlib import Path
 
-from harness import sweep
+from harness import estimate, sweep
 from harness.backends import BackendOptions
 from harness.runner import RunError, prepare
+from protocols import variants
 from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
 from replications import PAPERS
 from reports import report as rep
@@ -18,7 +19,15 @@ from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
 
 
 def _paper_parser(paper: str) -> argparse.ArgumentParser:
-    p = Parser(prog=f"replicate {paper}", description=f"run the {paper} sweep")
+    p = Parser(prog=f"replicate {paper}",
+               description=f"Run {paper}'s sweep: plan the tier's runs (arms x tasks x seeds), print the plan with\n"
+                           "its estimated wall time on this machine, run them on a backend (finished runs are\n"
+                           "skipped, interrupted ones resume) and write the report next to the runs.",
+               examples=[f"replicate {paper} --tier ci --dry-run",
+                         f"replicate {paper} --tier ci --workers 2",
+                         f"replicate {paper} --tier nightly --device cuda --seeds 0-1",
+                         f"replicate {paper} --tier ci --set agent.lr=3e-4   (a derived arm beside the base arm)",
+                         f"replicate {paper} --tier paper --backend slurm --partition gpu"])
     p.add_argument("--tier", default="paper", choices=["ci", "nightly", "paper"], help="protocol tier")
     p.add_argument("--budget", help="env steps per run (frames, before action repeat): 100k, 1M, 2.5e5, 500_000")
     p.add_argument("--arms", nargs="+", help="arms to run (default: the tier's)")
@@ -37,6 +46,14 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--live", action="store_true",  # issue 17: --live flag
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
+                   help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
+                        "named by the change (drqv2+lr=3e-4) beside its base arm")
+    p.add_argument("--arm-file", help="a TOML file of [env]/[agent]/[run] changes: a derived arm named BASE+STEM")
+    p.add_argument("--plan-detail", action="store_true", help="list every run in the plan (default: a table "
+                                                              "by arm and task when there are many)")
+    p.add_argument("--no-estimate", action="store_true", help="skip the short measurement behind the wall-time "
+                                                              "estimate")
     return p
 
 
@@ -65,11 +82,21 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         except OSError as e:
             raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
     try:
-        proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device)
-        sweep.print_plan(proto, runs, file=sys.stdout if a.dry_run else sys.stderr)
+        variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
+    except variants.VariantError as e:
+        raise UsageError(str(e)) from None
+    try:
+        proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
+        plan_out = sys.stdout if a.dry_run else sys.stderr
+        sweep.print_plan(proto, runs, file=plan_out, detail=True if a.plan_detail else None)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:
         raise UsageError(str(e)) from None
+    # A real start under --quiet (CI, nightly, scripts) does not spend the measurement's seconds.
+    skip = a.no_estimate or (a.quiet and not a.dry_run) or os.environ.get("REPLICATE_NO_ESTIMATE", "") not in ("", "0")
+    est = None if skip else estimate.estimate(runs, PAPERS[paper].build_trainer, workers, a.backend)
+    for line in estimate.summary(runs, est, workers, a.backend, device, a.tier):
+        print(line, file=plan_out, flush=True)
     if a.dry_run:
         return EXIT_OK
     for r in runs:  # refuse protocol mismatches before any run starts

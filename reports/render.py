@@ -15,6 +15,8 @@ import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 
+from reports import variants, versions
+
 
 @dataclass
 class Table:
@@ -66,7 +68,20 @@ def verdict_count(report: dict) -> Section:
     if report["tier"] == "ci":
         blocks.append("The `ci` tier is ours, reduced to fit 2 CPU cores: its expected numbers are measured by us "
                       "(see each source), not the paper's, and its verdicts are not replications of the paper.")
+    mixed = versions.warning(report.get("version_mix", {}))
+    if mixed:
+        blocks.append(f"**warning**: {mixed}.")
     return Section("", blocks, level=0)
+
+
+def variants_section(report: dict) -> list[Section]:
+    """Derived arms (``--set``, ``--arm-file``) against their base arm; nothing when there are none."""
+    rows = report.get("variants") or []
+    if not rows:
+        return []
+    table, notes = variants.table(rows)
+    return [Section("Derived arms against their base arm", [variants.INTRO, Table(variants.HEADER, table)]
+                    + ([notes] if notes else []), id="variants")]
 
 
 def seed_cell(o: dict) -> str:
@@ -235,7 +250,8 @@ HOW_TO_READ = [
 
 def sections(report: dict, charts: dict[str, str]) -> list[Section]:
     return [verdict_count(report), checks_table(report), *task_sections(report, charts),
-            aggregate_section(report, charts), substitutions_section(report), cost_section(report),
+            aggregate_section(report, charts), *variants_section(report), substitutions_section(report),
+            cost_section(report),
             provenance_section(report), Section("How to read this report", [HOW_TO_READ], id="how")]
 
 

@@ -21,7 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
-from reports import stats
+from reports import stats, variants, versions
 from reports import figures, render
 from reports.rrd import write_rrd
 
@@ -366,6 +366,8 @@ def build(tier_dir: Path) -> dict:
         "aggregate_note": "" if agg else AGGREGATE_NONE,
         "summary": _summary(rows),
         "checks": rows,
+        "version_mix": versions.mixed(runs),
+        "variants": variants.compare(runs, proto),
     }
 
 
