@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from harness import checkpoint as ckpt
-from harness import provenance
+from harness import locks, provenance, records
 from harness.malloc import keep_freed_memory
 from harness.trainer import Diverged
 from protocols.settings import RunSettings
@@ -98,13 +98,17 @@ class CsvLog:
             with self.path.open() as f:
                 old_rows = list(csv.DictReader(f))
         self.columns += sorted(new)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with tmp.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.columns)
-            w.writeheader()
-            w.writerows(old_rows)
-        os.replace(tmp, self.path)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.columns)
+        w.writeheader()
+        w.writerows(old_rows)
+        records.write_text_atomic(self.path, buf.getvalue())
         self._open()
+
+    def sync(self) -> None:
+        if self.f is not None:
+            self.f.flush()
+            os.fsync(self.f.fileno())
 
     def close(self) -> None:
         if self.f is not None:
@@ -117,32 +121,31 @@ def _fmt(v):
     return v
 
 
-def truncate_csv(path: Path, max_env_steps: int) -> None:
+def truncate_csv(path: Path, max_env_steps: float) -> None:
     """Drop rows written after the checkpoint being resumed from (they will be redone)."""
     if not path.exists():
         return
-    with path.open() as f:
+    with path.open(newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
         return
-    keep = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= max_env_steps]
+    keep = [rows[0]] + [r for r in rows[1:] if r and float(r[0]) <= max_env_steps]
+    if len(keep) == len(rows):
+        return
     buf = io.StringIO()
     csv.writer(buf).writerows(keep)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    records.write_text_atomic(path, buf.getvalue())
 
 
 def write_json_atomic(path: Path, obj: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
-    os.replace(tmp, path)
+    records.write_json_atomic(path, obj)
 
 
 def read_done(run_dir: Path) -> dict | None:
+    """done.json when it is whole (None when absent or damaged: prepare moves a damaged one aside)."""
     try:
-        return json.loads((run_dir / "done.json").read_text())
-    except (OSError, ValueError):
+        return records.read_done(run_dir)
+    except records.Damaged:
         return None
 
 
@@ -157,11 +160,26 @@ def diff_settings(old: dict, new: dict, prefix: str = "") -> list[str]:
     return out
 
 
+STOP_GRACE_S = 1.5
+"""After SIGINT/SIGTERM, how long training goes on looking for an episode boundary (where a
+checkpoint resumes exactly) before it stops and leaves the previous checkpoint as the resume point."""
+
+
 class StopFlag:
-    """First SIGINT/SIGTERM asks the loop to checkpoint and stop; a second one aborts at once."""
+    """SIGINT/SIGTERM during one run, acted on by phase:
+
+    - training (the default phase): the flag is set; the loop stops at the next episode boundary
+      within ``STOP_GRACE_S`` and checkpoints there, else stops keeping the last checkpoint (which
+      was taken at a boundary: a resume never cuts an episode). A second signal aborts at once;
+    - ``abortable()`` (start-up, evaluation: nothing there is worth keeping): raises at once;
+    - ``deferred()`` (a checkpoint or done.json being written): the write finishes first, whatever
+      the number of signals; the loop stops right after.
+    """
 
     def __init__(self) -> None:
         self.raised = False
+        self.at: float | None = None
+        self.phase = "train"
         self._old = {}
 
     def __enter__(self):
@@ -171,9 +189,36 @@ class StopFlag:
         return self
 
     def _handle(self, signum, frame):
-        if self.raised:
-            raise KeyboardInterrupt
+        second = self.raised
         self.raised = True
+        if self.at is None:
+            self.at = time.monotonic()
+        if self.phase == "deferred":
+            return
+        if self.phase == "abortable" or second:
+            raise KeyboardInterrupt
+
+    def _in(self, phase: str):
+        outer = self
+
+        class _Phase:
+            def __enter__(self_):
+                self_.prev = outer.phase
+                if outer.phase != "deferred":
+                    outer.phase = phase
+                if phase == "abortable" and outer.raised and self_.prev != "deferred":
+                    raise KeyboardInterrupt
+
+            def __exit__(self_, *exc):
+                outer.phase = self_.prev
+
+        return _Phase()
+
+    def abortable(self):
+        return self._in("abortable")
+
+    def deferred(self):
+        return self._in("deferred")
 
     def __exit__(self, *exc):
         for s, h in self._old.items():
@@ -233,138 +278,296 @@ class _LoopState:
     next_ckpt: int = 0
     next_log: int = 0
     wall_s: float = 0.0
+    last_eval: dict | None = None
+    """The newest eval.csv row when the checkpoint was taken: a resume keeps exactly the rows up
+    to it (and restores it if the file lost it), so no evaluation is ever recorded twice."""
+    final_extra: bool = False
+    """The last evaluation is the final one, taken at the budget off the evaluation schedule: a
+    longer budget drops it (recorded in the manifest) so the curve equals a straight run's."""
     acc: dict = field(default_factory=dict)
+
+
+def identity(spec: RunSpec) -> dict:
+    """What a checkpoint must carry to be this run's (records.IDENTITY_KEYS)."""
+    return {"paper": spec.paper, "tier": spec.tier, "arm": spec.arm, "task": spec.task, "seed": spec.seed,
+            "settings_hash": spec.settings_hash}
 
 
 def prepare(spec: RunSpec) -> tuple[Path, str]:
     """Check the run directory; returns (run_dir, state) with state 'done', 'resume' or 'fresh'.
-    Raises RunError for a protocol mismatch or an unwritable directory."""
+    Raises RunError (exit 2, one line) for a protocol mismatch, a smaller budget than the run's,
+    a manifest that cannot be read (the protocol cannot be verified: it is moved aside), a run
+    directory another live process holds, or an unwritable directory. A larger budget than a
+    finished run's continues it (execute records the extension in the manifest)."""
     run_dir = Path(spec.run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write-test"
+        probe = run_dir / f".write-test-{os.getpid()}"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
         raise RunError(f"output directory {run_dir} is not writable ({e.strerror})") from None
-    manifest = run_dir / "manifest.json"
-    if manifest.exists():
-        try:
-            old = json.loads(manifest.read_text())
-        except ValueError:
-            old = None
-        if old is not None and (old.get("settings_hash") != spec.settings_hash or old.get("budget") != spec.budget):
+    _check_unlocked(run_dir)
+    try:
+        old = records.read_manifest(run_dir)
+    except records.Damaged as e:
+        aside = records.move_aside(run_dir, ("manifest.json",))
+        raise RunError(f"{spec.key}: {e}: cannot verify the protocol, so the run is not resumed; the manifest "
+                       f"is kept in {aside}/ (the next run checks the checkpoint's own identity instead)") from None
+    if old is not None:
+        if old.get("settings_hash") != spec.settings_hash or old.get("budget") > spec.budget:
             fields = diff_settings({"settings": old.get("settings", {}), "budget": old.get("budget")},
                                    {"settings": spec.settings, "budget": spec.budget})
             raise RunError(f"{spec.key}: the existing run's resolved protocol differs ({'; '.join(fields)}); "
-                           "use another --out or remove the run directory")
-    done = read_done(run_dir)
-    if done is not None and done.get("status") in ("ok", "diverged"):
+                           "use another --out or remove the run directory (a larger budget continues a run)")
+    try:
+        done = records.read_done(run_dir)
+    except records.Damaged as e:
+        aside = records.move_aside(run_dir, ("done.json",))
+        print(f"{spec.key}: {e}; moved it to {aside.name}/ and resuming the run", file=sys.stderr)
+        done = None
+    if done is not None and done["status"] == "diverged":
+        return run_dir, "done"
+    if done is not None and done["status"] == "ok" and int(done.get("env_steps", 0)) >= spec.budget:
         return run_dir, "done"
     return run_dir, "resume" if (run_dir / "checkpoint.pt").exists() else "fresh"
 
 
+def _check_unlocked(run_dir: Path) -> None:
+    path = run_dir / locks.LOCK_NAME
+    info = locks._read(path)
+    if info is not None and not locks.stale(path, info) and path.resolve().as_posix() not in locks._held:
+        raise RunError(locks._describe(info, path))
+
+
 def execute(spec: RunSpec, build_trainer, quiet: bool = False) -> str:
-    """Run (or resume, or skip) one run; returns its status: ok | diverged | failed | skipped.
-    Raises Interrupted after checkpointing when asked to stop."""
-    run_dir, state = prepare(spec)
-    if state == "done":
-        return "skipped"
+    """Run (or resume, continue to a larger budget, or skip) one run; returns its status: ok |
+    diverged | failed | skipped. Raises Interrupted when asked to stop (SIGINT/SIGTERM), in any
+    phase; a run that started always leaves a manifest and, unless interrupted, a done.json."""
+    with StopFlag() as stop:
+        with stop.abortable():
+            run_dir, state = prepare(spec)
+        if state == "done":
+            return "skipped"
+        try:
+            lock = locks.acquire(run_dir)
+        except locks.Locked as e:
+            raise RunError(str(e)) from None
+        try:
+            return _execute(spec, build_trainer, quiet, stop, run_dir, state)
+        finally:
+            locks.release(lock)
+
+
+def _execute(spec, build_trainer, quiet, stop: StopFlag, run_dir: Path, state: str) -> str:
     keep_freed_memory()  # also in sweep workers that never pass through the CLI
-    (run_dir / "done.json").unlink(missing_ok=True)
-    loop = _RunLoop(spec, run_dir, build_trainer, quiet)
-    loop.start(state)
+    try:
+        with stop.deferred():
+            extension = write_manifest(spec, run_dir, int(spec.settings.get("env", {}).get("action_repeat", 1)))
+            (run_dir / "done.json").unlink(missing_ok=True)
+    except OSError as e:
+        return mark_failed(spec, run_dir, records.fault_line(e), quiet)
+    loop = None
+    try:
+        with stop.abortable():
+            loop = _RunLoop(spec, run_dir, build_trainer, quiet, stop)
+            loop.start(state, extension)
+    except BaseException as e:
+        if loop is not None:
+            try:
+                loop.close_all()
+            except Exception:
+                pass
+        if isinstance(e, KeyboardInterrupt):
+            raise Interrupted(f"{spec.key}: interrupted during start-up; nothing was lost") from None
+        if isinstance(e, OSError):
+            return mark_failed(spec, run_dir, records.fault_line(e), quiet)
+        if isinstance(e, Exception):  # a run that cannot start is a failed run, with its one-line reason
+            first = str(e).splitlines()[0] if str(e) else ""
+            return mark_failed(spec, run_dir, f"{type(e).__name__}: {first}", quiet)
+        raise
     status, reason = loop.train()
     return loop.finish(status, reason)
 
 
+def mark_failed(spec: RunSpec, run_dir: Path, reason: str, quiet: bool = False) -> str:
+    """done.json ``failed`` with its reason (the run did not start, or could not write)."""
+    try:
+        records.write_json_atomic(run_dir / "done.json", {"status": "failed", "reason": reason, "env_steps": 0})
+    except OSError as e:
+        reason += f" (and done.json could not be written: {e.strerror})"
+    if not quiet:
+        print(f"{spec.key}: failed: {reason}", file=sys.stderr)
+    return "failed"
+
+
 class _RunLoop:
     """One run's loop, in named steps: start (fresh or from its checkpoint), train (evaluate,
-    step, log, checkpoint until the budget), finish (final checkpoint and done.json)."""
+    step, log, checkpoint until the budget), finish (final evaluation, checkpoint, done.json)."""
 
-    def __init__(self, spec: RunSpec, run_dir: Path, build_trainer, quiet: bool) -> None:
+    def __init__(self, spec: RunSpec, run_dir: Path, build_trainer, quiet: bool, stop: StopFlag) -> None:
         self.spec, self.run_dir, self.build_trainer, self.quiet = spec, run_dir, build_trainer, quiet
+        self.stop = stop
         self.settings = RunSettings.of(spec.settings)
         self.ckpt_path = run_dir / "checkpoint.pt"
         self.trainer = build_trainer(spec)
         self.ls = self.fresh_state()
-        self.last_eval: dict | None = None
+        self.saved_at: int | None = None
+        self.last_save_t = time.monotonic()
+        self.fault = False
 
     def fresh_state(self) -> _LoopState:
         return _LoopState(next_eval=0, next_ckpt=self.settings.checkpoint_every_frames,
                           next_log=self.settings.train_log_every_frames)
 
+    @property
+    def last_eval(self) -> dict | None:
+        return self.ls.last_eval
+
     # ------------------------------------------------------------------------- start
-    def start(self, state: str) -> None:
-        """Restore the checkpoint of a run being resumed (a corrupt one is moved aside and the run
-        starts over); clear a fresh run's CSVs; write the manifest and open the logs."""
+    def start(self, state: str, extension: dict | None = None) -> None:
+        """Restore the checkpoint of a run being resumed (a damaged or foreign one is moved aside
+        with the CSVs and the run starts over); move a fresh run's leftover CSVs aside; open the logs."""
+        restore = None
         if state == "resume":
-            self.resume()
+            restore = self.resume(extension)
         else:
-            for p in ("eval.csv", "train.csv"):
-                (self.run_dir / p).unlink(missing_ok=True)
-        write_manifest(self.spec, self.run_dir, self.trainer.action_repeat)
+            self.move_leftovers("no checkpoint to resume from")
+        if self.trainer.action_repeat != int(self.spec.settings.get("env", {}).get("action_repeat", 1)):
+            write_manifest(self.spec, self.run_dir, self.trainer.action_repeat)
         self.eval_log = CsvLog(self.run_dir / "eval.csv", EVAL_COLUMNS)
         self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
+        if restore is not None:
+            self.eval_log.write(restore)
         self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet)
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
-    def resume(self) -> None:
+    def move_leftovers(self, why: str) -> None:
+        names = tuple(n for n in ("eval.csv", "train.csv") if (self.run_dir / n).exists())
+        if names:
+            aside = records.move_aside(self.run_dir, names)
+            print(f"{self.spec.key}: {why}; moved {' and '.join(names)} to {aside.name}/ and starting over",
+                  file=sys.stderr)
+
+    def resume(self, extension: dict | None) -> dict | None:
+        """Load the checkpoint; returns the eval row to put back when eval.csv lost it."""
         spec, trainer = self.spec, self.trainer
         try:
-            saved = ckpt.load(self.ckpt_path)
-            trainer.load_state_dict(saved["trainer"])
-            self.ls = _LoopState(**{**saved["runner"], "acc": {}})
-            truncate_csv(self.run_dir / "eval.csv",
-                         trainer.env_steps - 1 if self.ls.next_eval <= trainer.env_steps else trainer.env_steps)
-            truncate_csv(self.run_dir / "train.csv", trainer.env_steps)
-            if not self.quiet:
-                print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
+            saved = ckpt.load(self.ckpt_path, identity(spec))
+            try:
+                ls = _LoopState(**{**saved["runner"], "acc": {}})
+            except TypeError as e:
+                raise ckpt.CorruptCheckpoint(f"{self.ckpt_path}: runner state has unknown fields ({e})") from None
+            for name in ("eval.csv", "train.csv"):
+                try:
+                    records.read_rows(self.run_dir / name)
+                except records.Damaged as e:
+                    raise ckpt.CorruptCheckpoint(f"{self.run_dir / name}: {e}") from None
+            try:
+                trainer.load_state_dict(saved["trainer"])
+            except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as e:
+                raise ckpt.CorruptCheckpoint(f"{self.ckpt_path}: trainer state does not fit "
+                                             f"({type(e).__name__}: {str(e)[:100]})") from None
         except ckpt.CorruptCheckpoint as e:
-            aside = ckpt.move_aside(self.run_dir, ("checkpoint.pt", "eval.csv", "train.csv"))
+            aside = records.move_aside(self.run_dir, ("checkpoint.pt", "eval.csv", "train.csv"))
             print(f"{spec.key}: {e}; moved it and the run's CSVs to {aside.name}/ and starting over",
                   file=sys.stderr)
             trainer.close()
             self.trainer = self.build_trainer(spec)
             self.ls = self.fresh_state()
+            return None
+        self.ls, self.saved_at = ls, trainer.env_steps
+        restore = self.truncate_logs()
+        if ls.final_extra and trainer.env_steps < spec.budget:  # a larger budget continues the run
+            restore = self.drop_final_eval()
+        if not self.quiet:
+            print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
+        return restore
+
+    def truncate_logs(self) -> dict | None:
+        """Keep the rows the checkpoint knew of; the eval row to restore when the file lost it."""
+        ls, steps = self.ls, self.trainer.env_steps
+        eval_csv = self.run_dir / "eval.csv"
+        if ls.last_eval is not None:
+            truncate_csv(eval_csv, ls.last_eval["env_steps"])
+        else:  # a checkpoint written before last_eval was recorded
+            truncate_csv(eval_csv, steps - 1 if ls.next_eval <= steps else steps)
+        truncate_csv(self.run_dir / "train.csv", steps)
+        rows = records.read_rows(eval_csv)
+        if ls.last_eval is not None and (not rows or float(rows[-1]["env_steps"]) != ls.last_eval["env_steps"]):
+            return ls.last_eval
+        return None
+
+    def drop_final_eval(self) -> None:
+        """A longer budget: the final evaluation at the old budget was off the schedule; the manifest
+        keeps it (``extended``), eval.csv continues as a straight run at the new budget would."""
+        eval_csv = self.run_dir / "eval.csv"
+        truncate_csv(eval_csv, self.ls.last_eval["env_steps"] - 1e-9)
+        rows = records.read_rows(eval_csv)
+        self.ls.last_eval = {k: float(v) if v != "" else v for k, v in rows[-1].items()} if rows else None
+        for k in ("env_steps", "agent_steps", "updates"):
+            if self.ls.last_eval is not None:
+                self.ls.last_eval[k] = int(self.ls.last_eval[k])
+        self.ls.final_extra = False
+        return None
 
     # ------------------------------------------------------------------------- train
     def train(self) -> tuple[str, str]:
-        """Step to the budget; (status, reason) of a run that ended by itself. Ctrl-C, SIGTERM
-        and submitit's preemption exit checkpoint (where the state is whole) and re-raise."""
+        """Step to the budget; (status, reason) of a run that ended by itself. SIGINT/SIGTERM stop
+        it as StopFlag says (raising Interrupted); a failed write stops it as failed, naming the
+        path, the last good checkpoint kept."""
         trainer = self.trainer
         try:
-            with StopFlag() as stop:
-                while trainer.env_steps < self.spec.budget:
-                    self.step_once()
-                    if stop.raised:
-                        self.save()
-                        raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames; "
-                                          "checkpoint written")
-                if self.last_eval is None or self.last_eval["env_steps"] < trainer.env_steps:
-                    self.evaluate()
+            while trainer.env_steps < self.spec.budget:
+                self.step_once()
+                if self.stop.raised:
+                    self.stop_now()
+            if self.last_eval is None or self.last_eval["env_steps"] < trainer.env_steps:
+                self.evaluate(final=True)
         except Diverged as e:
             return "diverged", str(e)
         except Interrupted:
             self.close_all()
             raise
         except SystemExit:
-            # submitit's preemption handler exits from inside the run: keep the work done so far.
-            self.save()
+            # submitit's preemption handler exits from inside the run: keep the work done so far
+            # where a checkpoint resumes exactly.
+            if trainer.at_episode_boundary:
+                self.save()
             self.close_all()
             raise
         except KeyboardInterrupt:
             self.close_all()
-            raise Interrupted(f"{self.spec.key}: aborted; the last periodic checkpoint is kept") from None
+            raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames; "
+                              f"{self.resume_point()}") from None
+        except OSError as e:
+            self.fault = True
+            return "failed", records.fault_line(e)
         except Exception as e:  # a crash inside a run must not lose the others' results
             return "failed", f"{type(e).__name__}: {e}"
         return "ok", ""
 
+    def resume_point(self) -> str:
+        if self.saved_at is None:
+            return "no checkpoint yet: it starts over"
+        return f"it resumes from the checkpoint at {self.saved_at} frames"
+
+    def stop_now(self) -> None:
+        """Asked to stop: checkpoint at an episode boundary, or give up on one after the grace."""
+        trainer = self.trainer
+        if trainer.at_episode_boundary:
+            if self.saved_at != trainer.env_steps:
+                self.save()
+            raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames; checkpoint written")
+        if time.monotonic() - self.stop.at > STOP_GRACE_S:
+            raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames, mid-episode; "
+                              f"{self.resume_point()}")
+
     def step_once(self) -> None:
         """Evaluate when due, take one trainer step, then log and checkpoint when due."""
         trainer, ls = self.trainer, self.ls
-        if trainer.env_steps >= ls.next_eval:
+        if trainer.env_steps >= ls.next_eval and not self.stop.raised:
             self.evaluate()
             self.progress.update(trainer.env_steps, f"return {self.last_eval['return_mean']:.1f}")
         metrics = trainer.step()
@@ -374,17 +577,26 @@ class _RunLoop:
                 ls.acc[k] = (total + float(v), n + 1)
         if trainer.env_steps >= ls.next_log:
             self.log_train()
-        if trainer.env_steps >= ls.next_ckpt and trainer.at_episode_boundary:
-            self.save()
-            ls.next_ckpt += self.settings.checkpoint_every_frames
+        if trainer.at_episode_boundary:
+            by_frames = trainer.env_steps >= ls.next_ckpt
+            every_s = self.settings.checkpoint_every_s
+            if by_frames or (every_s > 0 and time.monotonic() - self.last_save_t >= every_s):
+                self.save()
+                if by_frames:
+                    ls.next_ckpt += self.settings.checkpoint_every_frames
 
-    def evaluate(self) -> None:
+    def evaluate(self, final: bool = False) -> None:
+        """One evaluation row; a signal during it aborts it (nothing in it is worth keeping)."""
         trainer = self.trainer
-        row = trainer.evaluate()
-        self.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
-                          "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
+        with self.stop.abortable():
+            row = trainer.evaluate()
+        due = trainer.env_steps >= self.ls.next_eval
+        self.ls.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
+                             "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
         self.eval_log.write(self.last_eval)
-        self.ls.next_eval += self.settings.eval_every_frames
+        self.ls.final_extra = final and not due
+        if due:
+            self.ls.next_eval += self.settings.eval_every_frames
 
     def log_train(self) -> None:
         """One train.csv row: the mean of each diagnostic since the last row, rates and costs."""
@@ -404,46 +616,75 @@ class _RunLoop:
         self.progress.update(trainer.env_steps)
 
     def save(self) -> None:
-        self.ls.wall_s = time.time() - self.t_start
-        runner_state = {k: v for k, v in asdict(self.ls).items() if k != "acc"}
-        ckpt.save_atomic(self.ckpt_path, {"trainer": self.trainer.state_dict(), "runner": runner_state,
-                                          "spec_key": self.spec.key, "settings_hash": self.spec.settings_hash})
+        """Checkpoint (state and the run's identity); signals wait until the write is whole."""
+        with self.stop.deferred():
+            self.ls.wall_s = time.time() - self.t_start
+            runner_state = {k: v for k, v in asdict(self.ls).items() if k != "acc"}
+            self.eval_log.sync()
+            ckpt.save_atomic(self.ckpt_path, {"trainer": self.trainer.state_dict(), "runner": runner_state,
+                                              "identity": identity(self.spec), "spec_key": self.spec.key,
+                                              "settings_hash": self.spec.settings_hash})
+        self.saved_at = self.trainer.env_steps
+        self.last_save_t = time.monotonic()
 
     def close_all(self) -> None:
-        self.progress.close()
-        self.eval_log.close()
-        self.train_log.close()
+        for part in ("progress", "eval_log", "train_log"):
+            if hasattr(self, part):
+                getattr(self, part).close()
         self.trainer.close()
 
     # ------------------------------------------------------------------------ finish
     def finish(self, status: str, reason: str) -> str:
-        """Close the logs, checkpoint a finished run (a longer budget continues from it) and
-        write done.json; returns the status."""
+        """The completion commit: the final eval row (already in eval.csv), the final checkpoint
+        (at an episode boundary; it records that row, so a kill before done.json resumes to
+        done.json without evaluating again) and done.json, written with signals deferred. A signal
+        that came during it stops the sweep once the run is recorded."""
         trainer = self.trainer
-        self.progress.close()
-        self.eval_log.close()
-        self.train_log.close()
-        if status == "ok":
-            self.save()
-        done = {"status": status, "reason": reason, "wall_s": time.time() - self.t_start,
-                "env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps, "updates": trainer.updates,
-                "action_repeat": trainer.action_repeat, "final_eval": self.last_eval, "cost": dict(trainer.cost)}
-        done.update(trainer.final_figures())
-        trainer.close()
-        write_json_atomic(self.run_dir / "done.json", done)
-        if not self.quiet and status != "ok":
+        with self.stop.deferred():
+            if status == "ok" and trainer.at_episode_boundary and self.saved_at != trainer.env_steps:
+                try:
+                    self.save()
+                except OSError as e:
+                    status, reason, self.fault = "failed", records.fault_line(e), True
+            for part in (self.progress, self.eval_log, self.train_log):
+                part.close()
+            done = {"status": status, "reason": reason, "wall_s": time.time() - self.t_start,
+                    "env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps, "updates": trainer.updates,
+                    "action_repeat": trainer.action_repeat, "final_eval": self.last_eval, "cost": dict(trainer.cost)}
+            done.update(trainer.final_figures())
+            trainer.close()
+            try:
+                records.write_json_atomic(self.run_dir / "done.json", done)
+            except OSError as e:
+                status, reason = "failed", f"{reason + '; ' if reason else ''}{records.fault_line(e)} (run not marked)"
+        if not self.quiet and status != "ok" or self.fault:
             print(f"{self.spec.key}: {status}: {reason}", file=sys.stderr)
+        if self.stop.raised:
+            raise Interrupted(f"{self.spec.key}: {status} at {trainer.env_steps} frames (done.json written); "
+                              "stopping the sweep")
         return status
 
 
-def write_manifest(spec: RunSpec, run_dir: Path, action_repeat: int) -> None:
+def write_manifest(spec: RunSpec, run_dir: Path, action_repeat: int) -> dict | None:
+    """The manifest, written first; returns the extension record when a larger budget continues
+    a run (the list ``extended`` in the manifest keeps each one, with the old done.json)."""
     from envs.gl import select_backend
 
     try:
         gl = select_backend()
     except Exception as e:  # a state-based run needs no GL
         gl = f"none ({e})"
-    write_json_atomic(run_dir / "manifest.json", {
+    try:
+        old = records.read_manifest(run_dir) or {}
+    except records.Damaged:
+        old = {}
+    extended = list(old.get("extended", []))
+    extension = None
+    if old and int(old.get("budget", spec.budget)) < spec.budget:
+        extension = {"from_budget": int(old["budget"]), "to_budget": spec.budget, "done_before": read_done(run_dir),
+                     "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        extended.append(extension)
+    manifest = {
         "key": spec.key, "paper": spec.paper, "tier": spec.tier, "arm": spec.arm, "task": spec.task,
         "seed": spec.seed, "budget": spec.budget, "env_steps": spec.budget,
         "agent_steps": agent_steps_for(spec.budget, action_repeat), "action_repeat": action_repeat,
@@ -451,4 +692,8 @@ def write_manifest(spec: RunSpec, run_dir: Path, action_repeat: int) -> None:
         "learner": spec.learner, "git_commit": provenance.git_commit(), "versions": provenance.versions(),
         "device": spec.device, "device_name": provenance.device_name(spec.device), "gl_backend": gl,
         "machine": provenance.machine(), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    })
+    }
+    if extended:
+        manifest["extended"] = extended
+    records.write_json_atomic(run_dir / "manifest.json", manifest)
+    return extension

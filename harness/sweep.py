@@ -23,6 +23,10 @@ def format_steps(n: int) -> str:
     return str(n)
 
 
+MAX_RUNS = 10_000
+"""Runs one sweep may plan (its plan prints within seconds)."""
+
+
 @dataclass(frozen=True)
 class PlannedRun:
     spec: RunSpec
@@ -41,6 +45,10 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
     proto = paper.protocol()
     _check_names(proto, tier, arms, tasks)
     t = proto.tiers[tier]
+    n = len(arms or t.arms) * len(tasks or t.tasks) * len(seeds if seeds is not None else t.seeds)
+    if n > MAX_RUNS:
+        raise RunError(f"{n} runs asked for ({len(arms or t.arms)} arm(s) x {len(tasks or t.tasks)} task(s) x "
+                       f"{len(seeds if seeds is not None else t.seeds)} seed(s)); one sweep plans at most {MAX_RUNS}")
     runs = []
     for arm in arms or t.arms:
         for task in tasks or t.tasks:

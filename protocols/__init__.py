@@ -217,15 +217,23 @@ class _Reader:
 _SUFFIX = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
 
 
+MAX_BUDGET = 10**10
+"""Env steps per run beyond which nothing can be planned (replay sizes, counters, schedules)."""
+
+
 def parse_budget(text: str, minimum: int = 1) -> int:
     """Env steps written as 100k, 1M, 1.1M, 2.5e5, 500_000 or 100000 (budgets, metric frames)."""
     s = str(text).strip().lower().replace("_", "")
     m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e[0-9]+)?)([kmg]?)", s)
     if not m:
         raise ValueError(f"malformed budget {text!r}: use env steps such as 100k, 1M, 2.5e5 or 500_000")
+    if "e" in m.group(1) and m.group(2):
+        raise ValueError(f"malformed budget {text!r}: an exponent or a suffix (2.5e5, 250k), not both")
     value = float(m.group(1)) * _SUFFIX.get(m.group(2), 1)
     if not math.isfinite(value) or value != int(value):
         raise ValueError(f"budget {text!r} is not a whole number of env steps")
+    if value > MAX_BUDGET:
+        raise ValueError(f"budget {text!r} is {value:.3g} env steps; the most a run can plan is {MAX_BUDGET:.0e}")
     if value < minimum:
         raise ValueError(f"budget {text!r} must be positive" if minimum == 1 else f"{text!r} is below {minimum}")
     return int(value)

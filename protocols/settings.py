@@ -27,6 +27,11 @@ class RunSettings:
     """Episodes per evaluation."""
     checkpoint_every_frames: int = 100_000
     """Env steps between checkpoints (taken at the next episode boundary)."""
+    checkpoint_every_s: float = 600.0
+    """Seconds of work between checkpoints as well (taken at the next episode boundary), so a kill
+    loses at most about this much whatever the budget; 0 turns the time-based ones off. Set only
+    where a protocol or test wants another value: the default is not in any resolved table, so
+    adding this field changed no settings hash."""
     train_log_every_frames: int = 2_000
     """Env steps between train.csv rows."""
     seed_frames: int = 0

@@ -2,6 +2,6 @@
 
 import sys
 
-from replicate.cli import main
+from replicate.entry import main
 
 sys.exit(main())

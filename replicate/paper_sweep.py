@@ -7,10 +7,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness import sweep
-from harness.backends import BackendOptions
+from harness import locks, sweep
+from harness.backends import BackendOptions, BackendUnavailable, check_backend
 from harness.runner import RunError, prepare
-from replicate.usage import EXIT_FAILED, EXIT_OK, Parser, UsageError, parse_seeds, resolve_device
+from replicate import guard
+from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, no_duplicates, parse_seeds,
+                             resolve_device)
 from replications import PAPERS
 from reports import report as rep
 
@@ -46,6 +48,9 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     seeds = parse_seeds(a.seeds)
+    no_duplicates("--arms", a.arms)
+    no_duplicates("--tasks", a.tasks)
+    check_out(a.out)
     if a.workers is not None and a.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {a.workers}")
     device = resolve_device(a.device)
@@ -66,20 +71,32 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         raise UsageError(str(e)) from None
     if a.dry_run:
         return EXIT_OK
+    tier_dir = out / paper / a.tier
+    options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
+                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+    try:
+        check_backend(a.backend, options)
+        with locks.held(tier_dir):
+            return _sweep(paper, argv, a, runs, tier_dir, workers, options)
+    except (BackendUnavailable, locks.Locked) as e:
+        raise UsageError(str(e)) from None
+
+
+def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options: BackendOptions) -> int:
+    """Under the sweep's lock: refuse mismatches, run, report (every exit says how to resume)."""
     for r in runs:  # refuse protocol mismatches before any run starts
         try:
             prepare(r.spec)
         except RunError as e:
             raise UsageError(str(e)) from None
-    tier_dir = out / paper / a.tier
     rep.record_request(tier_dir, {r.spec.arm for r in runs}, {r.spec.task for r in runs},
                        {r.spec.seed for r in runs}, max(r.spec.budget for r in runs))
-    options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
-                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
-    statuses = sweep.run(runs, PAPERS[paper].build_trainer, a.backend, workers, quiet=a.quiet, options=options)
+    with guard.resume_hint(paper, argv):
+        statuses = sweep.run(runs, PAPERS[paper].build_trainer, a.backend, workers, quiet=a.quiet, options=options)
     code = EXIT_OK if all(s in ("ok", "skipped") for s in statuses.values()) else EXIT_FAILED
-
-    report = rep.write(tier_dir)
+    report = guard.write_report(tier_dir)
+    if report is None:
+        return EXIT_FAILED
     s = report["summary"]
     print(f"{paper}/{a.tier}: {s['replicated']} replicated, {s['not_replicated']} not replicated, "
           f"{s['inconclusive']} inconclusive of {s['checks']} checks; report: {tier_dir / 'report.md'}")

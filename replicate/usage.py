@@ -19,18 +19,49 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+MAX_SEED = 2**31 - 1
+"""The largest seed every RNG the runs seed accepts."""
+MAX_SEEDS = 1000
+"""Seeds one invocation may ask for (a plan of that size still prints within seconds)."""
+
+
 def parse_seeds(items: list[str] | None) -> tuple[int, ...] | None:
     if not items:
         return None
     out: list[int] = []
     for it in items:
+        lo, sep, hi = str(it).strip().partition("-")
+        if sep and lo.strip().isdigit() and hi.strip().isdigit() and int(hi) - int(lo) + 1 > MAX_SEEDS:
+            raise UsageError(f"--seeds {it}: {int(hi) - int(lo) + 1} seeds; at most {MAX_SEEDS} per invocation")
         try:
             out += parse(it)
         except ValueError as e:
             raise UsageError(f"bad --seeds {it!r}: {e}") from None
+        if len(out) > MAX_SEEDS:
+            raise UsageError(f"--seeds: {len(out)} or more seeds; at most {MAX_SEEDS} per invocation")
     if any(s < 0 for s in out):
         raise UsageError(f"seeds must be >= 0, got {items}")
+    if any(s > MAX_SEED for s in out):
+        raise UsageError(f"seeds must be at most {MAX_SEED}, got {max(out)}")
+    no_duplicates("--seeds", out)
     return tuple(out)
+
+
+def no_duplicates(flag: str, items) -> None:
+    """Refuse a name or seed given twice (it would name one run directory twice)."""
+    seen: set = set()
+    for x in items or ():
+        if x in seen:
+            raise UsageError(f"{flag}: {x} is given twice")
+        seen.add(x)
+
+
+def check_out(path: str) -> None:
+    """An --out that every file the run writes (manifests, reports) can name: UTF-8 only."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise UsageError(f"--out {ascii(path)}: not valid UTF-8; choose a UTF-8 directory name") from None
 
 
 def resolve_device(device: str) -> str:

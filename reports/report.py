@@ -21,6 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
+from reports import records
 from reports import stats
 from reports.rrd import write_rrd
 from reports.svg import learning_curve_svg
@@ -63,19 +64,9 @@ def read_csv(path: Path) -> list[dict]:
 
 def collect(tier_dir: Path) -> list[Run]:
     runs = []
-    for manifest in sorted(tier_dir.glob("*/*/seed_*/manifest.json")):
-        d = manifest.parent
-        try:
-            m = json.loads(manifest.read_text())
-        except ValueError:
-            continue
-        done = None
-        if (d / "done.json").exists():
-            try:
-                done = json.loads((d / "done.json").read_text())
-            except ValueError:
-                done = {"status": "failed", "reason": "unreadable done.json"}
-        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, read_csv(d / "eval.csv")))
+    for d in records.run_dirs(tier_dir):
+        m, done, evals = records.read_run(d)
+        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, evals))
     return runs
 
 
@@ -459,7 +450,7 @@ def failed(report: dict) -> bool:
 def write(tier_dir: Path, report: dict | None = None) -> dict:
     report = report or build(tier_dir)
     runs = collect(tier_dir)
-    (tier_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    records.write_text_atomic(tier_dir / "report.json", json.dumps(report, indent=2) + "\n")
     curves: dict = defaultdict(lambda: defaultdict(dict))
     for r in runs:
         curves[r.task][r.arm][r.seed] = r.curve()
@@ -477,7 +468,7 @@ def write(tier_dir: Path, report: dict | None = None) -> dict:
                                      reference=ref[0] if ref else None, band=(ref[1], ref[2]) if ref else None,
                                      title=f"{task} / {arm}")
             (svg_dir / f"{task}__{arm}.svg").write_text(svg)
-    (tier_dir / "report.md").write_text(render_md(report, curves))
+    records.write_text_atomic(tier_dir / "report.md", render_md(report, curves))
     return report
 
 

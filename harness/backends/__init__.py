@@ -25,16 +25,41 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from harness.backends.base import BackendOptions, Job, Resources, finished
+from harness.backends.base import BackendOptions, BackendUnavailable, Job, Resources, finished
 from harness.backends.local import run_pool, run_serial
 from harness.backends.ray import run_ray
 from harness.backends.slurm import run_slurm
 
-__all__ = ["BACKENDS", "BackendOptions", "Job", "Resources", "finished", "run_jobs"]
+__all__ = ["BACKENDS", "BackendOptions", "BackendUnavailable", "Job", "Resources", "check_backend", "finished",
+           "run_jobs"]
 
 log = logging.getLogger(__name__)
 
 BACKENDS = ("local", "slurm", "ray")
+
+
+def check_backend(backend: str, options: BackendOptions | None = None) -> None:
+    """Refuse, before any run starts, a backend that cannot do what it says: the engine missing
+    (submitit, ray), ``slurm`` where there is no Slurm (unless ``options.cluster`` names submitit's
+    "local" executor explicitly, as the tests do), a Ray address that cannot be reached (checked
+    when the sweep joins it: ``run_ray``). Raises BackendUnavailable with one line."""
+    options = options or BackendOptions()
+    if backend == "slurm":
+        try:
+            import submitit  # noqa: F401
+        except ImportError:
+            raise BackendUnavailable("--backend slurm needs submitit: pip install 'replicate-rl[slurm]'") from None
+        if options.cluster is None:
+            import shutil
+
+            if shutil.which("sbatch") is None:
+                raise BackendUnavailable("--backend slurm: no Slurm here (sbatch is not on PATH); run on a "
+                                         "login node, or use --backend local")
+    elif backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise BackendUnavailable("--backend ray needs ray: pip install 'replicate-rl[ray]'") from None
 
 
 def run_jobs(jobs: list[Job], fn: Callable[[Job], str], backend: str = "local", workers: int = 1,
@@ -52,6 +77,7 @@ def run_jobs(jobs: list[Job], fn: Callable[[Job], str], backend: str = "local", 
     if len(set(keys)) != len(keys):
         raise ValueError("two jobs share a key (and so a run directory)")
     options = options or BackendOptions()
+    check_backend(backend, options)
     results: dict[str, str] = {}
 
     def done(job: Job, status: str) -> None:
@@ -61,7 +87,7 @@ def run_jobs(jobs: list[Job], fn: Callable[[Job], str], backend: str = "local", 
 
     pending = []
     for job in jobs:
-        if finished(job.run_dir):
+        if finished(job.run_dir, (job.payload.get("spec") or {}).get("budget")):
             done(job, "ok")
         else:
             pending.append(job)

@@ -82,15 +82,28 @@ class BackendOptions:
     joined, else starts a local one for the sweep."""
 
 
-def finished(run_dir: str) -> bool:
-    """Whether the run completed: its done.json exists and says ok (diverged/failed runs are left
-    to ``fn``, which decides whether they are final)."""
-    return done_status(run_dir) == "ok"
+class BackendUnavailable(RuntimeError):
+    """The engine is not installed or the cluster cannot be reached: exit 2, one line, no run started."""
+
+
+def finished(run_dir: str, budget: int | None = None) -> bool:
+    """Whether the run completed: its done.json exists and says ok, at ``budget`` frames or more
+    when given (a larger budget continues the run; diverged/failed runs are left to ``fn``, which
+    decides whether they are final)."""
+    try:
+        done = json.loads((Path(run_dir) / "done.json").read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(done, dict) or done.get("status") != "ok":
+        return False
+    steps = done.get("env_steps")
+    return budget is None or (isinstance(steps, (int, float)) and steps >= budget)
 
 
 def done_status(run_dir: str) -> str | None:
     try:
-        return json.loads((Path(run_dir) / "done.json").read_text()).get("status")
+        status = json.loads((Path(run_dir) / "done.json").read_text()).get("status")
+        return status if isinstance(status, str) else None
     except (OSError, ValueError, AttributeError):
         return None
 

@@ -7,7 +7,7 @@ import math
 from collections.abc import Callable
 from types import ModuleType
 
-from harness.backends.base import BackendOptions, Job, limit_threads
+from harness.backends.base import BackendOptions, BackendUnavailable, Job, limit_threads
 
 log = logging.getLogger(__name__)
 
@@ -24,11 +24,16 @@ def run_ray(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions,
     carried between runs); Ray restarts a task whose worker died (max_retries) and fn resumes."""
     try:
         import ray
-    except ImportError as err:
-        raise RuntimeError("the ray backend needs ray: pip install 'replicate-rl[ray]'") from err
+    except ImportError:
+        raise BackendUnavailable("--backend ray needs ray: pip install 'replicate-rl[ray]'") from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=options.ray_address)
+        try:
+            ray.init(address=options.ray_address)
+        except Exception as err:  # ConnectionError, a timeout, a bad address: one line, no run started
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise BackendUnavailable(f"--backend ray: cannot join the Ray cluster at "
+                                     f"{options.ray_address or 'a new local cluster'} ({first[:160]})") from None
     try:
         remote = ray.remote(max_calls=1)(_ray_task)
         fn_ref = ray.put(fn)

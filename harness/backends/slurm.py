@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.backends.base import BackendOptions, Job, Resources, done_status, limit_threads
+from harness.backends.base import BackendOptions, BackendUnavailable, Job, Resources, done_status, limit_threads
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +47,8 @@ def run_slurm(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions
     again while the arrays still run waits for them instead of starting the runs twice."""
     try:
         import submitit  # noqa: F401
-    except ImportError as err:
-        raise RuntimeError("the slurm backend needs submitit: pip install 'replicate-rl[slurm]'") \
-            from err
+    except ImportError:
+        raise BackendUnavailable("--backend slurm needs submitit: pip install 'replicate-rl[slurm]'") from None
     sweep = _SlurmSweep(jobs, fn, options, done)
     try:
         sweep.drain()

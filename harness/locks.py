@@ -1,0 +1,173 @@
+"""One writer per directory: the ``.lock`` file of a run directory (held by the run) and of a
+sweep's tier directory (held by ``replicate PAPER`` and ``replicate report``).
+
+The lock is a file created with ``O_CREAT | O_EXCL``, which is atomic on local filesystems and on
+the shared ones Slurm sites use (NFSv3 and v4 with Linux clients, Lustre, GPFS/Spectrum Scale,
+BeeGFS); it holds ``{"pid", "host", "started"}`` and a thread touches its mtime every
+``HEARTBEAT_S`` while it is held. A lock is stale, and is taken over, when its holder is on this
+host and its pid is gone, or when its heartbeat is older than ``STALE_S`` (a node that died, a
+pid reused). Taking over goes through a second exclusive file (``.lock.break``), so two processes
+that both find the same stale lock cannot both take it. Locks are re-entrant within a process
+(the sweep writes its report under its own lock).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+HEARTBEAT_S = 30.0
+STALE_S = 300.0
+LOCK_NAME = ".lock"
+
+_held: dict[str, int] = {}
+_guard = threading.Lock()
+
+
+class Locked(RuntimeError):
+    """Another live process holds the lock; the message is one line naming it."""
+
+
+def _describe(info: dict, path: Path) -> str:
+    return (f"{path.parent} is in use by pid {info.get('pid')} on {info.get('host')} since "
+            f"{info.get('started')} (lock {path}; remove it only if that process is gone)")
+
+
+def _read(path: Path) -> dict | None:
+    try:
+        info = json.loads(path.read_text())
+        return info if isinstance(info, dict) else {}
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        return {}  # being written, or damaged: judged by its age
+
+
+def _age(path: Path) -> float:
+    try:
+        return time.time() - path.stat().st_mtime
+    except FileNotFoundError:
+        return 0.0
+
+
+def _alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, ValueError, TypeError, OverflowError):
+        return True
+    return True
+
+
+def stale(path: Path, info: dict) -> bool:
+    if _age(path) > STALE_S:
+        return True
+    if info.get("host") == socket.gethostname() and "pid" in info:
+        return not _alive(info["pid"])
+    return False
+
+
+def _create(path: Path) -> bool:
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w") as f:
+        json.dump({"pid": os.getpid(), "host": socket.gethostname(),
+                   "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, f)
+        f.flush()
+        os.fsync(f.fileno())
+    return True
+
+
+def _take_over(path: Path) -> bool:
+    """Replace a stale lock, one taker at a time."""
+    breaker = path.with_name(path.name + ".break")
+    if breaker.exists() and _age(breaker) > 60:
+        breaker.unlink(missing_ok=True)  # a taker that died mid-takeover
+    if not _create(breaker):
+        return False
+    try:
+        info = _read(path)
+        if info is not None and not stale(path, info):
+            return False
+        path.unlink(missing_ok=True)
+        return _create(path)
+    finally:
+        breaker.unlink(missing_ok=True)
+
+
+def acquire(directory: Path) -> Path:
+    """Take ``directory/.lock`` or raise Locked naming its holder."""
+    path = Path(directory) / LOCK_NAME
+    key = str(path.resolve())
+    with _guard:
+        if key in _held:
+            _held[key] += 1
+            return path
+        for _ in range(3):
+            if _create(path):
+                break
+            info = _read(path)
+            if info is None:
+                continue  # released in between: try again
+            if not stale(path, info):
+                raise Locked(_describe(info, path))
+            if _take_over(path):
+                break
+        else:
+            raise Locked(_describe(_read(path) or {}, path))
+        _held[key] = 1
+    _start_heartbeat()
+    return path
+
+
+def release(path: Path) -> None:
+    key = str(Path(path).resolve())
+    with _guard:
+        n = _held.get(key, 0)
+        if n > 1:
+            _held[key] = n - 1
+            return
+        _held.pop(key, None)
+    info = _read(path)
+    if info is not None and info.get("pid") == os.getpid() and info.get("host") == socket.gethostname():
+        Path(path).unlink(missing_ok=True)
+
+
+@contextmanager
+def held(directory: Path):
+    path = acquire(directory)
+    try:
+        yield path
+    finally:
+        release(path)
+
+
+_beat: threading.Thread | None = None
+
+
+def _start_heartbeat() -> None:
+    global _beat
+    if _beat is not None and _beat.is_alive():
+        return
+    _beat = threading.Thread(target=_heartbeat, name="replicate-lock-heartbeat", daemon=True)
+    _beat.start()
+
+
+def _heartbeat() -> None:
+    while True:
+        time.sleep(HEARTBEAT_S)
+        with _guard:
+            keys = list(_held)
+        for k in keys:
+            try:
+                os.utime(k)
+            except OSError:
+                pass
