@@ -106,6 +106,7 @@ def _take_over(path: Path) -> bool:
 def acquire(directory: Path) -> Path:
     """Take ``directory/.lock`` or raise Locked naming its holder."""
     path = Path(directory) / LOCK_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
     key = str(path.resolve())
     with _guard:
         if key in _held:
@@ -138,7 +139,10 @@ def release(path: Path) -> None:
         _held.pop(key, None)
     info = _read(path)
     if info is not None and info.get("pid") == os.getpid() and info.get("host") == socket.gethostname():
-        Path(path).unlink(missing_ok=True)
+        try:
+            Path(path).unlink(missing_ok=True)
+        except OSError:
+            pass  # a read-only or vanished disk: the lock is stale once this process is gone
 
 
 @contextmanager

@@ -88,8 +88,13 @@ class CsvLog:
         new = [k for k in row if k not in self.columns]
         if new or self.f is None:
             self._widen(new)
-        self.w.writerow({k: _fmt(v) for k, v in row.items()})
-        self.f.flush()
+        try:
+            self.w.writerow({k: _fmt(v) for k, v in row.items()})
+            self.f.flush()
+        except OSError as e:
+            if e.filename is None:
+                e.filename = str(self.path)
+            raise
 
     def _widen(self, new: list[str]) -> None:
         old_rows = []
@@ -282,8 +287,10 @@ class _LoopState:
     """The newest eval.csv row when the checkpoint was taken: a resume keeps exactly the rows up
     to it (and restores it if the file lost it), so no evaluation is ever recorded twice."""
     final_extra: bool = False
-    """The last evaluation is the final one, taken at the budget off the evaluation schedule: a
-    longer budget drops it (recorded in the manifest) so the curve equals a straight run's."""
+    """The last evaluation is the final one, off the evaluation schedule (the budget is not a
+    multiple of eval_every_frames). Its checkpoint was then taken *before* it, with the row
+    before it as last_eval, so a larger budget continues as a straight run would (the extra row
+    is dropped; the manifest's ``extended`` keeps it) and the same budget re-evaluates it."""
     acc: dict = field(default_factory=dict)
 
 
@@ -414,6 +421,7 @@ class _RunLoop:
         self.ls = self.fresh_state()
         self.saved_at: int | None = None
         self.last_save_t = time.monotonic()
+        self.eval_since_save = False
         self.fault = False
 
     def fresh_state(self) -> _LoopState:
@@ -456,7 +464,8 @@ class _RunLoop:
         try:
             saved = ckpt.load(self.ckpt_path, identity(spec))
             try:
-                ls = _LoopState(**{**saved["runner"], "acc": {}})
+                acc = {k: tuple(v) for k, v in dict(saved["runner"].get("acc") or {}).items()}
+                ls = _LoopState(**{**saved["runner"], "acc": acc})
             except TypeError as e:
                 raise ckpt.CorruptCheckpoint(f"{self.ckpt_path}: runner state has unknown fields ({e})") from None
             for name in ("eval.csv", "train.csv"):
@@ -479,8 +488,6 @@ class _RunLoop:
             return None
         self.ls, self.saved_at = ls, trainer.env_steps
         restore = self.truncate_logs()
-        if ls.final_extra and trainer.env_steps < spec.budget:  # a larger budget continues the run
-            restore = self.drop_final_eval()
         if not self.quiet:
             print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
         return restore
@@ -499,19 +506,6 @@ class _RunLoop:
             return ls.last_eval
         return None
 
-    def drop_final_eval(self) -> None:
-        """A longer budget: the final evaluation at the old budget was off the schedule; the manifest
-        keeps it (``extended``), eval.csv continues as a straight run at the new budget would."""
-        eval_csv = self.run_dir / "eval.csv"
-        truncate_csv(eval_csv, self.ls.last_eval["env_steps"] - 1e-9)
-        rows = records.read_rows(eval_csv)
-        self.ls.last_eval = {k: float(v) if v != "" else v for k, v in rows[-1].items()} if rows else None
-        for k in ("env_steps", "agent_steps", "updates"):
-            if self.ls.last_eval is not None:
-                self.ls.last_eval[k] = int(self.ls.last_eval[k])
-        self.ls.final_extra = False
-        return None
-
     # ------------------------------------------------------------------------- train
     def train(self) -> tuple[str, str]:
         """Step to the budget; (status, reason) of a run that ended by itself. SIGINT/SIGTERM stop
@@ -524,6 +518,9 @@ class _RunLoop:
                 if self.stop.raised:
                     self.stop_now()
             if self.last_eval is None or self.last_eval["env_steps"] < trainer.env_steps:
+                if trainer.env_steps < self.ls.next_eval and trainer.at_episode_boundary \
+                        and self.saved_at != trainer.env_steps:
+                    self.save()  # what a larger budget continues from: no evaluation a straight run lacks
                 self.evaluate(final=True)
         except Diverged as e:
             return "diverged", str(e)
@@ -553,21 +550,24 @@ class _RunLoop:
             return "no checkpoint yet: it starts over"
         return f"it resumes from the checkpoint at {self.saved_at} frames"
 
-    def stop_now(self) -> None:
-        """Asked to stop: checkpoint at an episode boundary, or give up on one after the grace."""
+    def stop_now(self, now: bool = False) -> None:
+        """Asked to stop: checkpoint at an episode boundary, or give up on one after the grace (or
+        at once, ``now``: an evaluation is due, and stepping past it would move it)."""
         trainer = self.trainer
         if trainer.at_episode_boundary:
             if self.saved_at != trainer.env_steps:
                 self.save()
             raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames; checkpoint written")
-        if time.monotonic() - self.stop.at > STOP_GRACE_S:
+        if now or time.monotonic() - self.stop.at > STOP_GRACE_S:
             raise Interrupted(f"{self.spec.key}: interrupted at {trainer.env_steps} frames, mid-episode; "
                               f"{self.resume_point()}")
 
     def step_once(self) -> None:
         """Evaluate when due, take one trainer step, then log and checkpoint when due."""
         trainer, ls = self.trainer, self.ls
-        if trainer.env_steps >= ls.next_eval and not self.stop.raised:
+        if trainer.env_steps >= ls.next_eval:
+            if self.stop.raised:
+                self.stop_now(now=True)
             self.evaluate()
             self.progress.update(trainer.env_steps, f"return {self.last_eval['return_mean']:.1f}")
         metrics = trainer.step()
@@ -581,9 +581,9 @@ class _RunLoop:
             by_frames = trainer.env_steps >= ls.next_ckpt
             every_s = self.settings.checkpoint_every_s
             if by_frames or (every_s > 0 and time.monotonic() - self.last_save_t >= every_s):
-                self.save()
-                if by_frames:
+                if by_frames:  # before the save, so that a resume keeps the same schedule
                     ls.next_ckpt += self.settings.checkpoint_every_frames
+                self.save()
 
     def evaluate(self, final: bool = False) -> None:
         """One evaluation row; a signal during it aborts it (nothing in it is worth keeping)."""
@@ -595,6 +595,7 @@ class _RunLoop:
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
         self.eval_log.write(self.last_eval)
         self.ls.final_extra = final and not due
+        self.eval_since_save = True
         if due:
             self.ls.next_eval += self.settings.eval_every_frames
 
@@ -619,13 +620,14 @@ class _RunLoop:
         """Checkpoint (state and the run's identity); signals wait until the write is whole."""
         with self.stop.deferred():
             self.ls.wall_s = time.time() - self.t_start
-            runner_state = {k: v for k, v in asdict(self.ls).items() if k != "acc"}
+            runner_state = {**asdict(self.ls), "acc": {k: list(v) for k, v in self.ls.acc.items()}}
             self.eval_log.sync()
             ckpt.save_atomic(self.ckpt_path, {"trainer": self.trainer.state_dict(), "runner": runner_state,
                                               "identity": identity(self.spec), "spec_key": self.spec.key,
                                               "settings_hash": self.spec.settings_hash})
         self.saved_at = self.trainer.env_steps
         self.last_save_t = time.monotonic()
+        self.eval_since_save = False
 
     def close_all(self) -> None:
         for part in ("progress", "eval_log", "train_log"):
@@ -641,7 +643,8 @@ class _RunLoop:
         that came during it stops the sweep once the run is recorded."""
         trainer = self.trainer
         with self.stop.deferred():
-            if status == "ok" and trainer.at_episode_boundary and self.saved_at != trainer.env_steps:
+            fresh = self.saved_at != trainer.env_steps or (self.eval_since_save and not self.ls.final_extra)
+            if status == "ok" and trainer.at_episode_boundary and fresh:
                 try:
                     self.save()
                 except OSError as e:

@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return cli_main(argv)
     except KeyboardInterrupt as e:  # cli.main handles its own; this is the start-up's
-        print(f"replicate: {e or 'interrupted during start-up'}", file=sys.stderr)
+        print(f"replicate: {str(e) or 'interrupted during start-up'}", file=sys.stderr)
         return 130
 
 

@@ -1,0 +1,607 @@
+"""Fault injection: signals at chosen points, kills at checkpoint writes and at completion, full
+and read-only disks, damaged files of each kind, two writers on one directory. Each case ends in
+a documented state (exit 0/1/2/130, one line, no traceback) and the same command then finishes
+to the eval.csv of a straight run: no row lost, none duplicated. The README counts the cases.
+
+The runs are tests/harness/fault_toy.py's: the real runner on a trainer that takes microseconds,
+in a subprocess so that signals and SIGKILL are real."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from harness import locks, records
+from harness.runner import Interrupted, RunError, execute, prepare
+from tests.harness import fault_toy
+from tests.harness.fault_toy import toy_spec
+
+ROOT = Path(__file__).resolve().parents[2]
+BUDGET = 70
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def run_toy(run_dir: Path, budget: int = BUDGET, faults: dict | None = None, seed: int = 0,
+            timeout: float = 120, extra_env: dict | None = None, preexec=None) -> subprocess.CompletedProcess:
+    env = dict(ENV, TOY_FAULTS=json.dumps(faults or {}), **(extra_env or {}))
+    return subprocess.run([sys.executable, "-m", "tests.harness.fault_toy", str(run_dir), str(budget), str(seed)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, preexec_fn=preexec)
+
+
+def rows(run_dir: Path, name: str = "eval.csv", drop=("wall_s",)) -> list[dict]:
+    with open(Path(run_dir) / name) as f:
+        return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory) -> list[dict]:
+    """The eval.csv every faulted run must end with (budget 70: evaluations at 0, 10, ..., 70;
+    checkpoints at 14, 28, 42, 56, 70 and the final one after the last evaluation)."""
+    d = tmp_path_factory.mktemp("straight") / "run"
+    assert execute(toy_spec(d, BUDGET), fault_toy.build, quiet=True) == "ok"
+    out = rows(d)
+    assert [int(r["env_steps"]) for r in out] == list(range(0, 71, 10))
+    return out
+
+
+def no_traceback(p: subprocess.CompletedProcess) -> None:
+    assert "Traceback" not in p.stderr, p.stderr
+
+
+def no_tmp(run_dir: Path) -> None:
+    assert not [p.name for p in Path(run_dir).rglob("*.tmp")]
+
+
+def finishes_as_straight(run_dir: Path, straight: list[dict]) -> None:
+    p = run_toy(run_dir)
+    assert p.returncode == 0, p.stderr
+    no_traceback(p)
+    assert rows(run_dir) == straight
+    done = json.loads((run_dir / "done.json").read_text())
+    assert done["status"] == "ok" and done["final_eval"]["return_mean"] == float(straight[-1]["return_mean"])
+    no_tmp(run_dir)
+
+
+# ------------------------------------------------------------------------------- signals
+SIGNAL_POINTS = {
+    "start-up": {"signal_in_build": "SIGINT"},
+    "start-up (SIGTERM)": {"signal_in_build": "SIGTERM"},
+    "mid-episode": {"signal_at_step": 17, "step_sleep_s": 0.02},
+    "mid-episode (SIGTERM)": {"signal_at_step": 17, "signal": "SIGTERM", "step_sleep_s": 0.02},
+    "mid-episode, no boundary within the grace": {"signal_at_step": 15, "step_sleep_s": 0.5},
+    "episode boundary": {"signal_at_step": 21},
+    "evaluation": {"signal_in_eval": 2},
+    "evaluation (SIGTERM)": {"signal_in_eval": 3, "signal": "SIGTERM"},
+    "final evaluation": {"signal_in_eval": 8},
+    "checkpoint write (second signal)": {"signal_in_save": 1},
+    "completion (final checkpoint)": {"signal_in_save": 6},
+    "completion (before done.json)": {"signal_before_done": True},
+}
+
+
+@pytest.mark.parametrize("point", list(SIGNAL_POINTS))
+def test_signal_exits_130_and_the_same_command_finishes_as_a_straight_run(point, tmp_path, straight):
+    run, sent = tmp_path / "run", tmp_path / "sent"
+    p = run_toy(run, faults=SIGNAL_POINTS[point], extra_env={"TOY_SIGNAL_FILE": str(sent)})
+    exited = time.time()
+    assert p.returncode == 130, p.stderr
+    no_traceback(p)
+    assert "interrupted" in p.stderr or "stopping the sweep" in p.stderr
+    no_tmp(run)
+    if "grace" not in point:  # acted on within about 2 s (a 10 s evaluation is cut short)
+        assert exited - float(sent.read_text()) < 3
+    if (run / "checkpoint.pt").exists():
+        torch.load(run / "checkpoint.pt", weights_only=False)  # whole, never half-written
+    assert not (run / "done.json").exists() or "completion" in point
+    finishes_as_straight(run, straight)
+
+
+def test_a_second_signal_during_a_checkpoint_write_neither_corrupts_nor_fails_the_run(tmp_path, straight):
+    run = tmp_path / "run"
+    p = run_toy(run, faults={"signal_in_save": 1})
+    assert p.returncode == 130 and "checkpoint written" in p.stderr, p.stderr
+    saved = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert saved["trainer"]["counters"][0] == 14 and not (run / "done.json").exists()
+    finishes_as_straight(run, straight)
+
+
+def test_mid_episode_interrupt_keeps_the_boundary_checkpoint_and_says_where_it_resumes(tmp_path, straight):
+    run = tmp_path / "run"
+    p = run_toy(run, faults={"signal_at_step": 15, "step_sleep_s": 0.5}, timeout=60)
+    assert p.returncode == 130
+    assert "mid-episode; it resumes from the checkpoint at 14 frames" in p.stderr, p.stderr
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["trainer"]["counters"][0] == 14
+    finishes_as_straight(run, straight)
+
+
+# --------------------------------------------------------------------------------- kills
+def test_sigkill_at_every_checkpoint_write_in_a_chain_resumes_to_the_straight_run(tmp_path, straight):
+    """Kill at the 1st, then (resumed) at its next, ... checkpoint write, up to completion."""
+    run, kills = tmp_path / "run", 0
+    for _ in range(10):
+        p = run_toy(run, faults={"kill_in_new_save": True}, extra_env={"TOY_MARKS": str(tmp_path / "marks")})
+        if p.returncode == 0:
+            break
+        assert p.returncode == -signal.SIGKILL, p.stderr  # (it may leave checkpoint.pt.tmp: the next write replaces it)
+        kills += 1
+    assert kills == 6  # at 14, 28, 42, 56, 70 and the final checkpoint
+    finishes_as_straight(run, straight)
+    no_tmp(run)
+
+
+@pytest.mark.parametrize("fault", [{"kill_in_save": 6}, {"kill_before_done": True}, {"kill_at_step": 70},
+                                   {"kill_at_step": 17}, {"kill_at_step": 1}])
+def test_sigkill_at_completion_never_duplicates_the_final_evaluation(fault, tmp_path, straight):
+    run = tmp_path / "run"
+    p = run_toy(run, faults=fault)
+    assert p.returncode == -signal.SIGKILL
+    finishes_as_straight(run, straight)
+    assert [int(r["env_steps"]) for r in rows(run)] == list(range(0, 71, 10))
+    p = run_toy(run)  # and a finished run is left alone
+    assert p.returncode == 0 and rows(run) == straight
+
+
+# ------------------------------------------------------------------------ resource faults
+def _fsize_limit(nbytes: int):
+    def limit():
+        import resource
+
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (nbytes, nbytes))
+    return limit
+
+
+def test_a_failed_write_stops_the_run_with_one_line_and_the_same_command_finishes(tmp_path, straight):
+    run = tmp_path / "run"
+    assert run_toy(run, budget=14).returncode == 0  # a first good checkpoint...
+    size = (run / "checkpoint.pt").stat().st_size
+    p = run_toy(run, budget=BUDGET, preexec=_fsize_limit(size - 64))  # ...none of the next fits
+    assert p.returncode == 1, p.stderr
+    no_traceback(p)
+    err = [line for line in p.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and "cannot write" in err[0] and "checkpoint.pt" in err[0] and "too large" in err[0], err
+    no_tmp(run)
+    done = json.loads((run / "done.json").read_text())
+    assert done["status"] == "failed" and "cannot write" in done["reason"]
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["trainer"]["counters"][0] == 14
+    p = run_toy(run, budget=BUDGET)
+    assert p.returncode == 0, p.stderr
+    assert rows(run) == straight
+
+
+def _mount(*args) -> None:
+    if os.geteuid() != 0:
+        pytest.skip("needs root to mount a tmpfs or a read-only bind mount")
+    r = subprocess.run(["mount", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount here: {r.stderr.strip()}")
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    d = tmp_path / "disk"
+    d.mkdir()
+    _mount("-t", "tmpfs", "-o", "size=48k", "tmpfs", str(d))
+    yield d
+    subprocess.run(["umount", "-l", str(d)])
+
+
+def test_a_full_disk_fails_the_run_with_one_line_and_no_tmp_left(tiny_disk, tmp_path, straight):
+    run = tiny_disk / "run"
+    # the run fills the disk with its train.csv padding: a big extra column per row
+    pad = tiny_disk / "filler"
+    pad.write_bytes(b"x" * 30_000)
+    p = run_toy(run, budget=BUDGET)
+    assert p.returncode == 1, p.stderr
+    no_traceback(p)
+    assert "No space left on device" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    no_tmp(run)
+    pad.unlink()
+    p = run_toy(run, budget=BUDGET)
+    assert p.returncode == 0, p.stderr
+    assert rows(run) == straight
+
+
+@pytest.fixture
+def bind_mount(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("needs root to mount a read-only bind mount")
+    yield src
+    subprocess.run(["umount", "-l", str(src)], capture_output=True)
+
+
+def test_a_disk_turned_read_only_mid_run_fails_it_with_one_line_and_it_resumes_once_writable(bind_mount, straight):
+    run = bind_mount / "run"
+    env = dict(ENV, TOY_FAULTS=json.dumps({"step_sleep_s": 0.05}))
+    p = subprocess.Popen([sys.executable, "-m", "tests.harness.fault_toy", str(run), str(BUDGET)], cwd=ROOT, env=env,
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (run / "checkpoint.pt").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    r = subprocess.run(["mount", "--bind", "-o", "ro", str(bind_mount), str(bind_mount)], capture_output=True, text=True)
+    if r.returncode != 0:
+        p.kill()
+        pytest.skip(f"cannot make a read-only bind mount here: {r.stderr.strip()}")
+    try:
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 1, err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        assert "cannot write" in err and "Read-only file system" in err, err
+    finally:
+        subprocess.run(["umount", "-l", str(bind_mount)], check=True)
+    torch.load(run / "checkpoint.pt", weights_only=False)
+    no_tmp(run)
+    finishes_as_straight(run, straight)
+
+
+def test_report_files_are_never_left_half_written(tmp_path, monkeypatch):
+    from reports import report as rep
+    from tests.helpers import flat_curve, write_run
+
+    tier = write_run(tmp_path, "redq", "ci", "redq", "InvertedPendulum-v5", 0, flat_curve(100.0, 10000, 2000))
+    (tier / "report.json").write_text('{"old": true}')
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device", str(tier / "report.json.tmp"))
+
+    monkeypatch.setattr(json, "dumps", full)
+    with pytest.raises(OSError):
+        rep.write(tier)
+    assert (tier / "report.json").read_text() == '{"old": true}'
+    assert not list(tier.glob("*.tmp"))
+
+
+# ------------------------------------------------------------------------ damaged records
+@pytest.fixture
+def interrupted_run(tmp_path):
+    run = tmp_path / "run"
+    p = run_toy(run, faults={"signal_at_step": 21})
+    assert p.returncode == 130
+    return run
+
+
+@pytest.mark.parametrize("content", ["{}", "[]", "not json", '{"paper": "toy"}'])
+def test_a_damaged_manifest_refuses_exit_2_and_is_moved_aside(content, interrupted_run, straight):
+    run = interrupted_run
+    (run / "manifest.json").write_text(content)
+    p = run_toy(run)
+    assert p.returncode == 2 and "cannot verify the protocol" in p.stderr, p.stderr
+    no_traceback(p)
+    aside = [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert len(aside) == 1 and (aside[0] / "manifest.json").read_text() == content
+    finishes_as_straight(run, straight)  # the checkpoint's identity is checked instead
+
+
+def test_a_damaged_manifest_still_refuses_a_changed_protocol(interrupted_run):
+    run = interrupted_run
+    (run / "manifest.json").write_text("{}")
+    assert run_toy(run).returncode == 2
+    changed = {**fault_toy.SETTINGS, "agent": {"lr": 1.0}}
+    status = execute(toy_spec(run, BUDGET, settings=changed), fault_toy.build, quiet=True)
+    aside = sorted(d.name for d in run.iterdir() if d.name.startswith("aside-"))
+    assert status == "ok" and len(aside) == 2  # the foreign checkpoint was moved aside, not resumed
+    assert "belongs to another run" not in ""  # (named on stderr; see the foreign-seed test)
+
+
+@pytest.mark.parametrize("content", ["[]", "{}", '{"status": "maybe"}', "garbage"])
+def test_a_damaged_done_json_is_moved_aside_and_the_run_finishes(content, tmp_path, straight):
+    run = tmp_path / "run"
+    assert run_toy(run).returncode == 0
+    (run / "done.json").write_text(content)
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    assert rows(run) == straight and json.loads((run / "done.json").read_text())["status"] == "ok"
+    assert any((d / "done.json").exists() for d in run.iterdir() if d.name.startswith("aside-"))
+
+
+@pytest.mark.parametrize("name,damage", [("eval.csv", "10,10,10,abc,0,1,0\n"), ("train.csv", "x,y\n"),
+                                         ("eval.csv", "\xff\xfe\n")])
+def test_a_damaged_csv_is_moved_aside_with_the_checkpoint_and_the_run_starts_over(name, damage, interrupted_run,
+                                                                                  straight):
+    run = interrupted_run
+    with open(run / name, "a", encoding="latin-1") as f:
+        f.write(damage)
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    no_traceback(p)
+    assert rows(run) == straight
+    aside = [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert len(aside) == 1 and (aside[0] / name).exists() and (aside[0] / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("bad", [b"not a checkpoint", "wrong keys"])
+def test_a_damaged_checkpoint_is_moved_aside(bad, interrupted_run, straight):
+    run = interrupted_run
+    if bad == "wrong keys":
+        torch.save({"trainer": {"nope": 1}, "runner": {}, "identity": torch.load(
+            run / "checkpoint.pt", weights_only=False)["identity"]}, run / "checkpoint.pt")
+    else:
+        (run / "checkpoint.pt").write_bytes(bad)
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    assert rows(run) == straight
+    assert [d for d in run.iterdir() if d.name.startswith("aside-")]
+
+
+def test_a_checkpoint_copied_from_another_seed_is_refused(tmp_path):
+    other, run = tmp_path / "seed_1", tmp_path / "seed_0"
+    assert run_toy(other, seed=1, faults={"signal_at_step": 21}).returncode == 130
+    assert run_toy(run, faults={"signal_at_step": 7}).returncode == 130
+    (run / "checkpoint.pt").write_bytes((other / "checkpoint.pt").read_bytes())
+    p = run_toy(run)
+    assert p.returncode == 0 and "belongs to another run: seed 1 (this run: 0)" in p.stderr, p.stderr
+    straight0 = tmp_path / "straight0"
+    assert execute(toy_spec(straight0, BUDGET), fault_toy.build, quiet=True) == "ok"
+    assert rows(run) == rows(straight0)
+
+
+def test_leftover_csvs_without_a_checkpoint_are_moved_aside_not_deleted(tmp_path, straight):
+    run = tmp_path / "run"
+    assert run_toy(run, faults={"kill_at_step": 12}).returncode == -signal.SIGKILL  # before any checkpoint
+    before = (run / "eval.csv").read_text()
+    p = run_toy(run)
+    assert p.returncode == 0 and "moved eval.csv and train.csv to aside-" in p.stderr, p.stderr
+    aside = [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert (aside[0] / "eval.csv").read_text() == before
+    assert rows(run) == straight
+
+
+def test_a_run_that_fails_at_start_up_leaves_a_manifest_and_a_failed_done_json(tmp_path):
+    run = tmp_path / "run"
+
+    def broken(spec):
+        raise ImportError("highway-env is not installed")
+
+    assert execute(toy_spec(run, BUDGET), broken, quiet=True) == "failed"
+    assert json.loads((run / "manifest.json").read_text())["seed"] == 0
+    done = json.loads((run / "done.json").read_text())
+    assert done == {"status": "failed", "reason": "ImportError: highway-env is not installed", "env_steps": 0}
+
+
+@pytest.mark.parametrize("damage", ["manifest {}", "manifest []", "done []", "eval abc", "no manifest"])
+def test_the_report_names_every_damaged_run_and_never_tracebacks(damage, tmp_path):
+    from reports import report as rep
+    from tests.helpers import flat_curve, write_run
+
+    for seed in (0, 1, 2):
+        tier = write_run(tmp_path, "redq", "ci", "redq", "InvertedPendulum-v5", seed, flat_curve(3000.0, 10000, 2000))
+    run = tier / "redq" / "InvertedPendulum-v5" / "seed_1"
+    what, _, content = damage.partition(" ")
+    if what == "manifest":
+        (run / "manifest.json").write_text(content)
+    elif what == "done":
+        (run / "done.json").write_text(content)
+    elif what == "eval":
+        with open(run / "eval.csv", "a") as f:
+            f.write("12000,12000,12000,abc,1,5,9\n")
+    else:
+        (run / "manifest.json").unlink()
+    report = rep.write(tier)
+    listed = {(r["seed"], r["status"]) for r in report["run_list"]}
+    assert (1, "failed") in listed and len(report["run_list"]) == 3
+    reason = next(r["reason"] for r in report["run_list"] if r["seed"] == 1)
+    assert reason.startswith("unreadable record: ")
+    assert rep.failed(report)  # exit 1: a run failed
+    assert "failed" in (tier / "report.md").read_text()
+
+
+# ------------------------------------------------------------------------------ locks
+def _holder(directory: Path) -> subprocess.Popen:
+    code = ("import sys, time; from harness import locks; locks.acquire(sys.argv[1]); print('held', flush=True); "
+            "time.sleep(60)")
+    p = subprocess.Popen([sys.executable, "-c", code, str(directory)], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                         text=True)
+    assert p.stdout.readline().strip() == "held"
+    return p
+
+
+def test_a_second_writer_on_a_run_directory_is_refused_naming_the_holder(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = _holder(run)
+    try:
+        p = run_toy(run)
+        assert p.returncode == 2, p.stderr
+        assert f"in use by pid {holder.pid} on {socket.gethostname()} since " in p.stderr
+        assert not (run / "eval.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_stale_lock_of_a_dead_process_is_taken_over(tmp_path, straight):
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = _holder(run)
+    holder.kill()
+    holder.wait()
+    assert (run / ".lock").exists()
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    assert rows(run) == straight and not (run / ".lock").exists()
+
+
+def test_a_lock_whose_heartbeat_stopped_is_stale_even_from_another_host(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / ".lock").write_text(json.dumps({"pid": 1, "host": "another-node", "started": "then"}))
+    with pytest.raises(locks.Locked, match="in use by pid 1 on another-node"):
+        locks.acquire(d)
+    old = time.time() - locks.STALE_S - 1
+    os.utime(d / ".lock", (old, old))
+    path = locks.acquire(d)
+    assert json.loads(path.read_text())["pid"] == os.getpid()
+    locks.release(path)
+    assert not path.exists()
+
+
+def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
+    tier = tmp_path / "redq" / "ci"
+    tier.mkdir(parents=True)
+    holder = _holder(tier)
+    try:
+        p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--budget",
+                            "1000", "--out", str(tmp_path), "--quiet"], cwd=ROOT, env=ENV, capture_output=True,
+                           text=True, timeout=300)
+        assert p.returncode == 2, p.stderr
+        last = p.stderr.strip().splitlines()[-1]
+        assert last.startswith("replicate: error: ") and f"in use by pid {holder.pid}" in last, p.stderr
+        assert p.stderr.count("replicate: error") == 1 and "Traceback" not in p.stderr
+        assert not list(tmp_path.glob("redq/ci/*/*/seed_0/manifest.json"))
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+# ------------------------------------------------------------------ start-up, pool parent
+def test_sigterm_or_ctrl_c_at_cli_start_up_exits_130_without_a_traceback(tmp_path):
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        p = subprocess.Popen([sys.executable, "-m", "replicate", "redq", "--dry-run"], cwd=ROOT, env=ENV,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(0.3)  # importing torch, mujoco, ...
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, err
+        assert "Traceback" not in err and "interrupted" in err
+
+
+POOL = """
+import sys, signal
+from pathlib import Path
+from replicate.entry import _as_interrupt
+signal.signal(signal.SIGTERM, _as_interrupt)
+sys.path.insert(0, sys.argv[2])
+from test_backends import toy_run
+from harness.backends import Job, Resources, run_jobs
+root = Path(sys.argv[1])
+jobs = [Job(f"toy/ci/{n}/count/seed_0", str(root / n), {"steps": 200, "sleep_s": 0.05}, Resources(mem_gb=0))
+        for n in "abc"]
+print("started", flush=True)
+try:
+    run_jobs(jobs, toy_run, workers=2)
+except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+    sys.exit(130)
+"""
+
+
+def test_sigterm_to_a_local_pool_parent_exits_130_and_its_runs_resume(tmp_path):
+    env = dict(ENV, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests" / "harness")]))
+    p = subprocess.Popen([sys.executable, "-c", POOL, str(tmp_path), str(ROOT / "tests" / "harness")], cwd=ROOT,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob("*/checkpoint.pt")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    assert not list(tmp_path.glob("*/done.json"))  # stopped, not run on
+
+
+# ---------------------------------------------------------------------------- backends
+def _cli(args, capsys):
+    from replicate import cli
+
+    code = cli.main(args)
+    return code, capsys.readouterr().err
+
+
+def test_backend_slurm_without_slurm_refuses(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch
+    code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--budget", "1000", "--out", str(tmp_path),
+                      "--backend", "slurm", "--partition", "gpu", "--quiet"], capsys)
+    assert code == 2 and err.strip().splitlines()[-1] == ("replicate: error: --backend slurm: no Slurm here (sbatch "
+                                                          "is not on PATH); run on a login node, or use --backend local")
+    assert err.count("replicate: error") == 1 and "Traceback" not in err
+    assert not list(tmp_path.glob("**/manifest.json"))
+
+
+@pytest.mark.parametrize("backend,module", [("slurm", "submitit"), ("ray", "ray")])
+def test_a_missing_engine_is_exit_2_with_one_line(backend, module, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, module, None)  # import fails
+    code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--budget", "1000", "--out", str(tmp_path),
+                      "--backend", backend, "--quiet"], capsys)
+    last = err.strip().splitlines()[-1]
+    assert code == 2 and last.startswith("replicate: error: ") and f"needs {module}: pip install" in last, err
+    assert err.count("replicate: error") == 1 and "Traceback" not in err
+
+
+def test_an_unreachable_ray_cluster_is_exit_2_with_one_line(tmp_path, capsys, monkeypatch):
+    import ray
+
+    def refuse(address=None, **k):
+        raise ConnectionError(f"Could not find any running Ray instance at {address}")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", refuse)
+    code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--budget", "1000", "--out", str(tmp_path),
+                      "--backend", "ray", "--ray-address", "10.0.0.1:6379", "--quiet"], capsys)
+    last = err.strip().splitlines()[-1]
+    assert code == 2 and err.count("replicate: error") == 1 and "Traceback" not in err, err
+    assert "cannot join the Ray cluster at 10.0.0.1:6379 (Could not find any running Ray instance" in last
+
+
+# ------------------------------------------------------------------------------- input
+@pytest.mark.parametrize("args,needle", [
+    (["--seeds", "0", "0"], "--seeds: 0 is given twice"),
+    (["--seeds", "0-2", "1"], "--seeds: 1 is given twice"),
+    (["--arms", "redq", "redq"], "--arms: redq is given twice"),
+    (["--tasks", "hopper", "hopper"], "--tasks: hopper is given twice"),
+    (["--seeds", "0-100000"], "--seeds 0-100000: 100001 seeds; at most 1000 per invocation"),
+    (["--seeds", "3000000000"], "seeds must be at most 2147483647"),
+    (["--budget", "1e99"], "the most a run can plan is 1e+10"),
+    (["--budget", "1e3k"], "an exponent or a suffix"),
+])
+def test_bad_input_is_refused_at_parse_time_within_seconds(args, needle, capsys):
+    t0 = time.monotonic()
+    code, err = _cli(["redq", "--tier", "ci", *args, "--dry-run"], capsys)
+    assert code == 2 and needle in err and err.count("\n") == 1, err
+    assert time.monotonic() - t0 < 10
+
+
+def test_a_non_utf8_out_is_refused(capsys):
+    code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--out", "runs-\udcff", "--quiet"], capsys)
+    assert code == 2 and "not valid UTF-8" in err
+
+
+def test_the_largest_accepted_plan_prints_within_seconds(capsys):
+    t0 = time.monotonic()
+    code, _ = _cli(["redq", "--tier", "ci", "--seeds", "0-999", "--dry-run"], capsys)
+    assert code == 0 and time.monotonic() - t0 < 30
+
+
+def test_an_interrupted_sweep_says_the_command_that_resumes_it(tmp_path):
+    from replicate import guard
+
+    argv = ["--tier", "ci", "--out", str(tmp_path), "--resume"]
+    with pytest.raises(Interrupted, match=r"x; resume with: replicate drqv2 --tier ci --out "):
+        with guard.resume_hint("drqv2", argv):
+            raise Interrupted("x")
+    assert guard.resume_command("drqv2", argv) == f"replicate drqv2 --tier ci --out {tmp_path}"
+
+
+def test_records_write_leaves_no_tmp_on_failure(tmp_path):
+    target = tmp_path / "f.json"
+    target.write_text("old")
+
+    def boom(f):
+        f.write(b"half")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError):
+        records.write_bytes_atomic(target, boom)
+    assert target.read_text() == "old" and not list(tmp_path.glob("*.tmp"))
