@@ -21,8 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
-from reports import stats, variants, versions
-from reports import figures, render
+from reports import figures, records, render, stats, variants, versions
 from reports.rrd import write_rrd
 
 
@@ -63,19 +62,9 @@ def read_csv(path: Path) -> list[dict]:
 
 def collect(tier_dir: Path) -> list[Run]:
     runs = []
-    for manifest in sorted(tier_dir.glob("*/*/seed_*/manifest.json")):
-        d = manifest.parent
-        try:
-            m = json.loads(manifest.read_text())
-        except ValueError:
-            continue
-        done = None
-        if (d / "done.json").exists():
-            try:
-                done = json.loads((d / "done.json").read_text())
-            except ValueError:
-                done = {"status": "failed", "reason": "unreadable done.json"}
-        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, read_csv(d / "eval.csv")))
+    for d in records.run_dirs(tier_dir):
+        m, done, evals = records.read_run(d)
+        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, evals))
     return runs
 
 
@@ -500,7 +489,7 @@ def write(tier_dir: Path, report: dict | None = None) -> dict:
     report.html and report.rrd, all rebuilt from the run directories."""
     report = report or build(tier_dir)
     runs = collect(tier_dir)
-    (tier_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    records.write_text_atomic(tier_dir / "report.json", json.dumps(report, indent=2) + "\n")
     charts = figures.task_charts(report, runs)
     names = figures.write_svgs(tier_dir / "report_svg", report, charts)
     for stale in (tier_dir / "report_svg").glob("*.svg"):  # charts of an earlier layout or sweep
@@ -508,8 +497,8 @@ def write(tier_dir: Path, report: dict | None = None) -> dict:
             stale.unlink()
     svgs = {n: (tier_dir / "report_svg" / n).read_text() for n in names.values()}
     write_rrd(tier_dir / "report.rrd", charts)
-    (tier_dir / "report.md").write_text(render.to_md(report, names))
-    (tier_dir / "report.html").write_text(render.to_html(report, names, svgs))
+    records.write_text_atomic(tier_dir / "report.md", render.to_md(report, names))
+    records.write_text_atomic(tier_dir / "report.html", render.to_html(report, names, svgs))
     return report
 
 
