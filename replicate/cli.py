@@ -11,7 +11,8 @@ from benchmarks import BENCHMARKS, run_benchmark
 from envs.gl import GLMissing
 from harness.malloc import keep_freed_memory
 from harness.runner import Interrupted
-from replicate import doctor, nightly, paper_sweep
+from harness import locks
+from replicate import doctor, guard, nightly, paper_sweep
 from replicate.usage import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, Parser, UsageError, resolve_device
 from replications import PAPERS
 from reports import history
@@ -31,7 +32,13 @@ def cmd_report(argv: list[str]) -> int:
         raise UsageError(f"{root}: no runs found (expected PAPER/TIER/ARM/TASK/seed_S/manifest.json below it)")
     code = EXIT_OK
     for d in dirs:
-        report = rep.write(d)
+        try:
+            with locks.held(d):  # one report writer per sweep, never beside a running sweep
+                report = guard.write_report(d)
+        except locks.Locked as e:
+            raise UsageError(str(e)) from None
+        if report is None:
+            return EXIT_FAILED
         s = report["summary"]
         print(f"{report['paper']}/{report['tier']}: {s['replicated']} replicated, {s['not_replicated']} not "
               f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks; {d / 'report.md'}")

@@ -605,3 +605,19 @@ def test_records_write_leaves_no_tmp_on_failure(tmp_path):
     with pytest.raises(OSError):
         records.write_bytes_atomic(target, boom)
     assert target.read_text() == "old" and not list(tmp_path.glob("*.tmp"))
+
+
+def test_replicate_report_beside_a_running_sweep_is_refused(tmp_path, capsys):
+    from tests.helpers import flat_curve, write_run
+
+    tier = write_run(tmp_path, "redq", "ci", "redq", "InvertedPendulum-v5", 0, flat_curve(900.0, 10000, 2000))
+    holder = _holder(tier)
+    try:
+        code, err = _cli(["report", str(tmp_path)], capsys)
+        assert code == 2 and f"in use by pid {holder.pid}" in err and err.count("\n") == 1, err
+        assert not (tier / "report.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    code, _ = _cli(["report", str(tmp_path)], capsys)
+    assert code == 0 and (tier / "report.json").exists()
