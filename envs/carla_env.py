@@ -64,7 +64,7 @@ class CarlaConfig:
 def _unavailable(cfg: CarlaConfig, why: str) -> CarlaUnavailable:
     return CarlaUnavailable(
         f"no CARLA server answered at {cfg.host}:{cfg.port} within {cfg.timeout_s:g} s ({why}); "
-        "start CarlaUE4.sh or pass --carla-host/--carla-port"
+        "start CarlaUE4.sh there, or set env.host/env.port of the task (protocols/droq.toml) to a running server"
     )
 
 

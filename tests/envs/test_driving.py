@@ -103,7 +103,7 @@ def test_carla_without_a_server_fails_in_one_line(monkeypatch):
     msg = str(err.value)
     assert "\n" not in msg
     assert msg.startswith(f"no CARLA server answered at 127.0.0.1:{port} within 1 s")
-    assert "start CarlaUE4.sh or pass --carla-host" in msg
+    assert "start CarlaUE4.sh there, or set env.host/env.port of the task" in msg and "--carla" not in msg
 
 
 def test_carla_defaults_mirror_the_study():
