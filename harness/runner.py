@@ -291,6 +291,9 @@ class _LoopState:
     multiple of eval_every_frames). Its checkpoint was then taken *before* it, with the row
     before it as last_eval, so a larger budget continues as a straight run would (the extra row
     is dropped; the manifest's ``extended`` keeps it) and the same budget re-evaluates it."""
+    mid_episode: bool = False
+    """Taken mid-episode: only the final checkpoint of a run that never reached a boundary one.
+    A larger budget continues from it, but cuts that episode (not exactly a straight run)."""
     acc: dict = field(default_factory=dict)
 
 
@@ -488,6 +491,9 @@ class _RunLoop:
             return None
         self.ls, self.saved_at = ls, trainer.env_steps
         restore = self.truncate_logs()
+        if ls.mid_episode and trainer.env_steps < spec.budget:
+            print(f"{spec.key}: continuing from a final state taken mid-episode (the run had no episode-boundary "
+                  "checkpoint): that episode restarts, so this is not exactly a straight run", file=sys.stderr)
         if not self.quiet:
             print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
         return restore
@@ -620,6 +626,7 @@ class _RunLoop:
         """Checkpoint (state and the run's identity); signals wait until the write is whole."""
         with self.stop.deferred():
             self.ls.wall_s = time.time() - self.t_start
+            self.ls.mid_episode = not self.trainer.at_episode_boundary
             runner_state = {**asdict(self.ls), "acc": {k: list(v) for k, v in self.ls.acc.items()}}
             self.eval_log.sync()
             ckpt.save_atomic(self.ckpt_path, {"trainer": self.trainer.state_dict(), "runner": runner_state,
@@ -644,7 +651,8 @@ class _RunLoop:
         trainer = self.trainer
         with self.stop.deferred():
             fresh = self.saved_at != trainer.env_steps or (self.eval_since_save and not self.ls.final_extra)
-            if status == "ok" and trainer.at_episode_boundary and fresh:
+            only = self.saved_at is None and not self.ckpt_path.exists()  # a run that never had one
+            if status == "ok" and ((trainer.at_episode_boundary and fresh) or only):
                 try:
                     self.save()
                 except OSError as e:

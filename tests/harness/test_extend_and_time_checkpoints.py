@@ -109,3 +109,15 @@ def test_time_checkpoints_default_to_ten_minutes_and_change_no_settings_hash():
             for task in proto.tiers[tier].tasks[:1]:
                 for arm in proto.tiers[tier].arms[:1]:
                     assert "checkpoint_every_s" not in proto.resolve(tier, arm, task).as_dict()["run"]
+
+
+def test_a_run_that_never_reached_a_boundary_checkpoint_still_keeps_its_final_state(tmp_path, capsys):
+    settings = {**fault_toy.SETTINGS, "run": {**fault_toy.SETTINGS["run"], "checkpoint_every_frames": 10**6}}
+    run = tmp_path / "run"
+    assert execute(toy_spec(run, 25, settings=settings), fault_toy.build, quiet=True) == "ok"
+    import torch
+
+    saved = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert saved["runner"]["mid_episode"] is True and saved["trainer"]["counters"][0] == 25
+    assert execute(toy_spec(run, 35, settings=settings), fault_toy.build, quiet=True) == "ok"
+    assert "not exactly a straight run" in capsys.readouterr().err
