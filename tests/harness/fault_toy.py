@@ -134,6 +134,8 @@ def main(argv: list[str]) -> int:
     try:
         status = execute(toy_spec(run_dir, budget, seed), build, quiet=True)
     except Interrupted as e:
+        if os.environ.get("TOY_SIGNAL_FILE"):  # when the signal was acted on (before interpreter teardown)
+            Path(os.environ["TOY_SIGNAL_FILE"] + ".acted").write_text(repr(time.time()))
         print(f"replicate: {e}", file=sys.stderr)
         return 130
     except RunError as e:

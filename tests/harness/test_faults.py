@@ -93,13 +93,14 @@ SIGNAL_POINTS = {
 def test_signal_exits_130_and_the_same_command_finishes_as_a_straight_run(point, tmp_path, straight):
     run, sent = tmp_path / "run", tmp_path / "sent"
     p = run_toy(run, faults=SIGNAL_POINTS[point], extra_env={"TOY_SIGNAL_FILE": str(sent)})
-    exited = time.time()
+
     assert p.returncode == 130, p.stderr
     no_traceback(p)
     assert "interrupted" in p.stderr or "stopping the sweep" in p.stderr
     no_tmp(run)
     if "grace" not in point:  # acted on within about 2 s (a 10 s evaluation is cut short)
-        assert exited - float(sent.read_text()) < 3
+        acted = Path(str(sent) + ".acted")
+        assert float(acted.read_text()) - float(sent.read_text()) < 2.5
     if (run / "checkpoint.pt").exists():
         torch.load(run / "checkpoint.pt", weights_only=False)  # whole, never half-written
     assert not (run / "done.json").exists() or "completion" in point
