@@ -93,13 +93,14 @@ SIGNAL_POINTS = {
 def test_signal_exits_130_and_the_same_command_finishes_as_a_straight_run(point, tmp_path, straight):
     run, sent = tmp_path / "run", tmp_path / "sent"
     p = run_toy(run, faults=SIGNAL_POINTS[point], extra_env={"TOY_SIGNAL_FILE": str(sent)})
-    exited = time.time()
+
     assert p.returncode == 130, p.stderr
     no_traceback(p)
     assert "interrupted" in p.stderr or "stopping the sweep" in p.stderr
     no_tmp(run)
     if "grace" not in point:  # acted on within about 2 s (a 10 s evaluation is cut short)
-        assert exited - float(sent.read_text()) < 3
+        acted = Path(str(sent) + ".acted")
+        assert float(acted.read_text()) - float(sent.read_text()) < 2.5
     if (run / "checkpoint.pt").exists():
         torch.load(run / "checkpoint.pt", weights_only=False)  # whole, never half-written
     assert not (run / "done.json").exists() or "completion" in point
@@ -605,3 +606,19 @@ def test_records_write_leaves_no_tmp_on_failure(tmp_path):
     with pytest.raises(OSError):
         records.write_bytes_atomic(target, boom)
     assert target.read_text() == "old" and not list(tmp_path.glob("*.tmp"))
+
+
+def test_replicate_report_beside_a_running_sweep_is_refused(tmp_path, capsys):
+    from tests.helpers import flat_curve, write_run
+
+    tier = write_run(tmp_path, "redq", "ci", "redq", "InvertedPendulum-v5", 0, flat_curve(900.0, 10000, 2000))
+    holder = _holder(tier)
+    try:
+        code, err = _cli(["report", str(tmp_path)], capsys)
+        assert code == 2 and f"in use by pid {holder.pid}" in err and err.count("\n") == 1, err
+        assert not (tier / "report.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    code, _ = _cli(["report", str(tmp_path)], capsys)
+    assert code == 0 and (tier / "report.json").exists()
