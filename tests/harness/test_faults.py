@@ -509,7 +509,7 @@ def test_sigterm_to_a_local_pool_parent_exits_130_and_its_runs_resume(tmp_path):
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    assert "Traceback" not in err
+    assert "Traceback" not in err, err
     assert not list(tmp_path.glob("*/done.json"))  # stopped, not run on
 
 

@@ -3,6 +3,8 @@ and to a rerun viewer when one listens."""
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -126,7 +128,8 @@ def test_live_reaches_a_listening_viewer(tmp_path, monkeypatch):
     port = _free_port()
     saved = tmp_path / "viewer.rrd"
     server = subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--save", str(saved)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)  # its own group: the wrapper starts the viewer binary
     try:
         deadline = time.time() + 30
         while not live._viewer_listening(("127.0.0.1", port)):
@@ -141,6 +144,6 @@ def test_live_reaches_a_listening_viewer(tmp_path, monkeypatch):
         rec.close()
         time.sleep(1.0)
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)  # the viewer binary too, not only `python -m rerun`
         server.wait(timeout=30)
     assert "/cartpole_balance/drqv2/seed_3" in _print(saved)
