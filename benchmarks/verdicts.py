@@ -190,9 +190,8 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # replicate bench verdicts | python -m benchmarks.verdicts: the README's tables
     import json
     import sys
 
-    res = run()
-    print(markdown(res) if "--markdown" in sys.argv else json.dumps(res, indent=1))
+    print(markdown(json.load(sys.stdin)))
