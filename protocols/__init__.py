@@ -200,6 +200,12 @@ class _Reader:
             self.fail(k, f"expected {_names(types)}, got {type(v).__name__} {v!r}")
         return v
 
+    def known(self, k: str, names, known, what: str) -> None:
+        """Refuse the first of ``names`` (read from key ``k``) that is not in ``known``."""
+        for x in names:
+            if x not in known:
+                self.fail(k, f"unknown {what} {x!r}")
+
     def sub(self, k: str, default=...) -> "_Reader":
         return _Reader(self.file, self.get(k, dict, default), self._key(k))
 
@@ -396,13 +402,9 @@ def _tiers(r: _Reader, tasks: dict[str, Task], arms: dict[str, Arm]) -> dict[str
             r.fail(f"tiers.{tier_name}", f"unknown tier (known: {', '.join(TIERS)})")
         tt = tr.get("tasks", (list, str))
         ttasks = tuple(tasks) if tt == "all" else tuple(tt)
-        for x in ttasks:
-            if x not in tasks:
-                tr.fail("tasks", f"unknown task {x!r}")
+        tr.known("tasks", ttasks, tasks, "task")
         tarms = tuple(tr.get("arms", list))
-        for x in tarms:
-            if x not in arms:
-                tr.fail("arms", f"unknown arm {x!r}")
+        tr.known("arms", tarms, arms, "arm")
         try:
             seeds = parse_seeds(tr.get("seeds", (int, list, str)))
         except ValueError as e:
@@ -452,9 +454,7 @@ def _check(cr: _Reader, tasks: dict[str, Task], arms: dict[str, Arm], seen: set[
     if stat not in VERDICT_STATISTICS:
         cr.fail("statistic", f"unknown statistic {stat!r}")
     ctiers = tuple(cr.get("tiers", list))
-    for x in ctiers:
-        if x not in TIERS:
-            cr.fail("tiers", f"unknown tier {x!r}")
+    cr.known("tiers", ctiers, TIERS, "tier")
     cid = cr.get("id", str)
     if cid in seen:
         cr.fail("id", "duplicate check id")
