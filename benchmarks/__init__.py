@@ -19,6 +19,7 @@ BENCHMARKS = {
     "verdicts": "benchmarks.verdicts",
     "lidar_env": "benchmarks.lidar_env",
     "gpu": "benchmarks.gpu",
+    "ci-levers": "benchmarks.ci_levers",
 }
 
 

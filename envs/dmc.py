@@ -54,6 +54,9 @@ class DMCConfig:
     pixels: bool = True
     shadow_size: int | None = None
     """Shadow map size in pixels; None keeps the model's (4096 in the suite)."""
+    shadows: bool = True
+    """False skips the shadow pass (a ci-tier speed setting: on software GL a 48x48 frame takes
+    about 8 ms without it against 25 ms with a 1024^2 map; ``replicate bench ci-levers``)."""
 
 
 def split_task(task: str) -> tuple[str, str]:
@@ -111,6 +114,7 @@ class DMCEnv(gym.Env):
             model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
             model.vis.global_.offheight = max(model.vis.global_.offheight, size)
             self._renderer = mujoco.Renderer(model, size, size)
+            self._shadow_flag = mujoco.mjtRndFlag.mjRND_SHADOW
             self.frame_shape = (3, size, size)
             shape = (3 * cfg.frame_stack, size, size)
             self.observation_space = gym.spaces.Box(0, 255, shape, np.uint8)
@@ -125,6 +129,8 @@ class DMCEnv(gym.Env):
             return np.ascontiguousarray(time_step.observation["front_close"][0].transpose(2, 0, 1))
         r = self._renderer
         r.update_scene(self._env.physics.data.ptr, camera=self._camera)
+        if not self.cfg.shadows:
+            r.scene.flags[self._shadow_flag] = 0  # update_scene restores the model's flags
         return np.ascontiguousarray(r.render().transpose(2, 0, 1))
 
     def _observe(self, time_step, reset: bool) -> np.ndarray:

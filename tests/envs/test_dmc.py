@@ -102,3 +102,21 @@ def test_reach_duplo_passes_the_checker_and_its_episode_is_125_agent_steps():
     assert episode_agent_steps("reach_duplo", 2) == 125
     suite_env = make("walker_walk")
     assert suite_env._env._step_limit == SUITE_EPISODE_STEPS and episode_agent_steps("walker_walk", 8) == 125
+
+
+def test_shadows_off_drops_only_the_shadow_and_every_frame_keeps_it_off():
+    """``shadows=False`` (the pixel ci tiers' speed setting) renders the same scene without the
+    shadow pass: frames differ a little, not wholly, and the flag holds on every frame, not just
+    the first (``mujoco.Renderer.render`` restores the scene's flags after each call)."""
+    on, off = make(image_size=48), make(image_size=48, shadows=False)
+    a, _ = on.reset(seed=0)
+    b, _ = off.reset(seed=0)
+    diff = np.abs(a.astype(int) - b.astype(int))
+    assert 0 < diff.mean() < 8 and (diff == 0).mean() > 0.5
+    for _ in range(3):
+        a2, *_ = on.step(np.ones(1))
+        b2, *_ = off.step(np.ones(1))
+    assert not np.array_equal(a2[6:9], b2[6:9])
+    again = make(image_size=48, shadows=False)
+    c, _ = again.reset(seed=0)
+    assert np.array_equal(b, c)
