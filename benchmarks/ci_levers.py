@@ -136,6 +136,9 @@ def _update_step(trainer) -> int:
 
 
 def _placement_worker(paper, cpu: int | None, updates: int, out) -> None:
+    from harness.malloc import keep_freed_memory
+
+    keep_freed_memory()
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     torch.set_num_threads(1)
@@ -169,6 +172,9 @@ def placement(paper, updates: int = 30) -> dict[str, float]:
 
 
 def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None) -> dict:
+    from harness.malloc import keep_freed_memory
+
+    keep_freed_memory()  # as every run does (harness.runner)
     torch.set_num_threads(1)
     names = [n for n in ARMS if papers and n in papers and (only is None or n == only)]
     out: dict[str, Any] = {"threads": 1, "cpu": _cpu(), "bf16_matrix_units": _has_amx(), "workers": workers,

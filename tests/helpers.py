@@ -9,7 +9,7 @@ import protocols
 from harness.runner import RunSpec
 
 TINY = {
-    "env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256},
+    "env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False},
     "agent": {"batch_size": 16, "hidden_dim": 32, "feature_dim": 16, "num_expl_steps": 50, "filters": 8},
     "run": {"seed_frames": 800, "eval_every_frames": 1000, "eval_episodes": 1, "checkpoint_every_frames": 1000,
             "train_log_every_frames": 500},

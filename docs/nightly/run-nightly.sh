@@ -21,6 +21,9 @@ pip install -q -e . >/dev/null || { echo "install failed"; echo "install-failed 
 # shellcheck disable=SC2086
 replicate nightly --out "$NIGHTLY_HOME/nightly" ${REPLICATE_NIGHTLY_ARGS:-}
 code=$?
+# The slow unit tests (pytest -m slow): per-commit CI leaves them out because .ci/tiers runs the
+# same claims (the lr=0 controls) in full; they run here so they still run somewhere.
+python -m pytest -q -m slow -p no:cacheprovider || { echo "slow tests failed"; [ "$code" = 0 ] && code=1; }
 echo "exit $code $(git rev-parse --short HEAD) $(date -Is)" >"$NIGHTLY_HOME/LAST_STATUS"
 # keep the newest KEEP_NIGHTS night directories (named YYYY-MM-DD); history.csv stays
 ls -1d "$NIGHTLY_HOME"/nightly/[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9] 2>/dev/null | sort | head -n -"$KEEP_NIGHTS" | xargs -r rm -rf

@@ -1,5 +1,5 @@
-"""The runner on DrQ-v2 runs: determinism, resume equals a straight run, interruption, damage,
-mismatches (every paper's trainer keeps the contract in test_trainer_contract.py: finished runs skipped)."""
+"""The runner on DrQ-v2 runs: interruption, damage, mismatches. Determinism, resume equals a
+straight run and finished runs skipped are every paper's contract: test_trainer_contract.py."""
 
 import json
 import os
@@ -9,36 +9,6 @@ import pytest
 import replications
 from harness.runner import Interrupted, RunError, execute, prepare
 from tests.helpers import eval_rows, interrupting, tiny_spec
-
-
-def test_same_seed_twice_gives_identical_eval_csv(tmp_path):
-    a = tiny_spec(tmp_path / "a")
-    b = tiny_spec(tmp_path / "b")
-    assert execute(a, replications.build_trainer, quiet=True) == "ok"
-    assert execute(b, replications.build_trainer, quiet=True) == "ok"
-    rows = eval_rows(a.run_dir)
-    assert rows == eval_rows(b.run_dir)
-    assert [int(r["env_steps"]) for r in rows] == [0, 1000, 2000, 3000]
-    assert int(rows[-1]["updates"]) > 0
-    done = json.loads(open(os.path.join(a.run_dir, "done.json")).read())
-    assert done["status"] == "ok" and done["env_steps"] == 3000 and done["agent_steps"] == 375
-    manifest = json.loads(open(os.path.join(a.run_dir, "manifest.json")).read())
-    assert manifest["agent_steps"] == 375 and manifest["action_repeat"] == 8
-    assert "torch" in manifest["versions"] and manifest["settings_hash"] == a.settings_hash
-
-
-def test_resume_after_interrupt_equals_a_straight_run(tmp_path, monkeypatch):
-    straight = tiny_spec(tmp_path / "straight", budget=4000)
-    assert execute(straight, replications.build_trainer, quiet=True) == "ok"
-
-    spec = tiny_spec(tmp_path / "resumed", budget=4000)
-    with pytest.raises(Interrupted):
-        execute(spec, interrupting(replications.build_trainer, 2000), quiet=True)
-    assert os.path.exists(os.path.join(spec.run_dir, "checkpoint.pt"))
-    assert not os.path.exists(os.path.join(spec.run_dir, "done.json"))
-    assert [int(r["env_steps"]) for r in eval_rows(spec.run_dir)] == [0, 1000]
-    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
-    assert eval_rows(spec.run_dir) == eval_rows(straight.run_dir)
 
 
 def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):

@@ -18,7 +18,7 @@ from harness.runner import Interrupted, RunSpec, execute
 from replications import PAPERS
 from tests.helpers import interrupting
 
-PIXEL = {"env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256},
+PIXEL = {"env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False},
          "agent": {"batch_size": 8, "hidden_dim": 16, "feature_dim": 8, "filters": 4},
          "run": {"seed_frames": 800, "eval_every_frames": 1000, "eval_episodes": 1,
                  "checkpoint_every_frames": 1000, "train_log_every_frames": 500}}
@@ -88,11 +88,15 @@ def test_trainer_contract(paper, tmp_path, cache):
     straight = evaluations(a.run_dir)
     assert len(straight) >= 3 and straight == evaluations(b.run_dir)  # determinism
     assert json.loads((Path(a.run_dir) / "done.json").read_text())["env_steps"] >= a.budget
+    manifest = json.loads((Path(a.run_dir) / "manifest.json").read_text())
+    assert "torch" in manifest["versions"] and manifest["settings_hash"] == a.settings_hash
 
     resumed = spec_for(paper, tmp_path / "resumed", cache)
     with pytest.raises(Interrupted):
         execute(resumed, interrupting(build, CASES[paper][4]), quiet=True)
     assert not (Path(resumed.run_dir) / "done.json").exists()
+    assert (Path(resumed.run_dir) / "checkpoint.pt").exists()
+    assert evaluations(resumed.run_dir) == straight[:len(evaluations(resumed.run_dir))]  # rows so far kept
     assert execute(resumed, build, quiet=True) == "ok"
     assert evaluations(resumed.run_dir) == straight  # resume equals a straight run
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+import protocols
 from replicate import cli
 from harness.sweep import parse_budget
 
@@ -100,7 +101,8 @@ def test_cli_smoke_run_writes_the_run_directory_and_report(tmp_path):
                         "--seeds", "0", "--out", str(tmp_path), "--quiet"], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
-    run = tmp_path / "drqv2" / "ci" / "drqv2" / "cartpole_balance" / "seed_0"
+    task = protocols.load_paper("drqv2").tiers["ci"].tasks[0]
+    run = tmp_path / "drqv2" / "ci" / "drqv2" / task / "seed_0"
     for name in ("manifest.json", "eval.csv", "train.csv", "checkpoint.pt", "done.json"):
         assert (run / name).exists(), name
     header = (run / "eval.csv").read_text().splitlines()[0].split(",")

@@ -21,7 +21,7 @@ TINY_AGENT = {"batch_size": 8, "hidden_dim": 16, "feature_dim": 8, "filters": 4}
 def shrink(settings: protocols.Settings) -> protocols.Settings:
     """The same run at a toy size: 24x24 frames (28 rendered before a crop, a 32 canvas for a
     translate), tiny networks, one evaluation episode at the start and at 2000 env steps."""
-    env = {"image_size": 24, "action_repeat": 8, "shadow_size": 256}
+    env = {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False}
     agent = dict(TINY_AGENT)
     if "render_size" in settings.env:
         env["render_size"] = 28
@@ -132,6 +132,9 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
     fresh.close()
 
 
+# slow: `.ci/tiers` runs this control in full (python -m replicate.lr0_control) on every commit;
+# the nightly job runs the slow tests (docs/nightly/run-nightly.sh).
+@pytest.mark.slow
 @pytest.mark.parametrize("paper,arm", [("drq", "drq"), ("rad", "rad-crop")])
 def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     """The lr = 0 control on the ci tier's seeds at the ci check's last evaluation (by the

@@ -108,6 +108,7 @@ def test_invalid_learner_in_a_protocol_arm_is_one_line_exit_2(delta, words, tmp_
 
 
 # -------------------------------------------------------------- the ci check fails at lr 0
+@pytest.mark.slow  # `.ci/tiers` runs this control (python -m replicate.lr0_control redq) on every commit
 def test_ci_check_is_not_replicated_at_learning_rate_zero(tmp_path):
     """The ci config with lr=0 through the runner and the report. With lr=0 no parameter ever
     moves, so G and the batch size cannot change the outcome; they are cut for speed."""
