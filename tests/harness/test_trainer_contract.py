@@ -35,7 +35,7 @@ CASES = {
     "droq": ("droq", "pendulum", STATE, 400, 200),
     "lidar": ("random", "toy", {"env": {"n_train_drives": 1, "train_frames": [10, 10], "val_frames": 6,
                                         "scan_every": 4},
-                                "agent": {"memory": 32, "batch": 4, "learning_starts": 4},
+                                "agent": {"memory": 32, "batch": 4, "learning_starts": 4, "mapper_updates_per_batch": 1},
                                 "run": {"eval_every_frames": 20, "checkpoint_every_frames": 20,
                                         "train_log_every_frames": 10}}, 40, 20),
 }

@@ -95,6 +95,9 @@ def test_broken_protocol_is_exit_2_naming_file_and_key(tmp_path, monkeypatch, ca
                            "unknown preset 'eazy' (known: easy, medium, hard)")
 
 
+# slow: `.ci/tiers` runs the same command at a larger budget on every commit and
+# `python -m replicate.smoke` checks these files (tests/replicate/test_smoke.py shows it can fail).
+@pytest.mark.slow
 def test_cli_smoke_run_writes_the_run_directory_and_report(tmp_path):
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     p = subprocess.run([sys.executable, "-m", "replicate.cli", "drqv2", "--tier", "ci", "--budget", "4800",

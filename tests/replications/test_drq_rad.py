@@ -118,7 +118,7 @@ def test_the_lr_zero_control_is_the_initial_policy_at_every_evaluation(paper, ar
     check's threshold must lie above the initial policy's returns."""
     proto = protocols.load_paper(paper)
     task = proto.tiers["ci"].tasks[0]
-    s = proto.resolve("ci", arm, task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0},
+    s = proto.resolve("ci", arm, task).merged({"agent": {"lr": 0.0, "alpha_lr": 0.0}, "env": {"shadows": False},
                                                 "run": {"eval_episodes": 1, "eval_every_frames": 2400}}).as_dict()
     spec = RunSpec(paper=paper, tier="ci", arm=arm, task=task, seed=0, budget=s["run"]["seed_frames"] + 400,
                    settings=s, settings_hash=protocols.settings_hash({"settings": s}), protocol_sha=proto.sha256,
