@@ -83,7 +83,7 @@ def main(argv: list[str]) -> int:
            description="Measure what a run on this machine will use: the GL backend (probed in a subprocess\n"
                        "each) and its render rate, with whether it is healthy for each tier; the torch device\n"
                        "and threads; package versions. JSON on stdout, one-line verdicts on stderr; exit 2\n"
-                       "when no GL backend can render.",
+                       "when no GL backend can render, or MUJOCO_GL names one that cannot.",
            examples=["replicate doctor", "MUJOCO_GL=osmesa replicate doctor"]).parse_args(argv)
     import torch
 
@@ -114,6 +114,11 @@ def main(argv: list[str]) -> int:
     for b, r in usable.items():
         print(f"doctor: {b}: " + ", ".join(f"{k} {v} frames/s" for k, v in r.items()), file=sys.stderr)
     print(f"doctor: runs will use GL backend {report['gl']['runs_will_use']}", file=sys.stderr)
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen and found and chosen not in usable:
+        ok = False
+        print(f"doctor: MUJOCO_GL={chosen} names no backend that renders here (rendering: "
+              f"{', '.join(usable) or 'none'}); unset it or set one of those", file=sys.stderr)
     for line in report["gl"]["render_health"]:
         print(f"doctor: {line}", file=sys.stderr)
     return 0 if ok else 2

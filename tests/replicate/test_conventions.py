@@ -46,3 +46,14 @@ def test_doctor_names_the_backend_and_judges_render_health(monkeypatch):
     lines = doctor.render_health({"48px_shadow_1024": 400.0, "84px_shadow_1024": 120.0})
     assert any(ln.startswith("tier ci: 400") and "(healthy;" in ln for ln in lines)
     assert any(ln.startswith("tier paper: 120") and "SLOW" in ln for ln in lines)
+
+
+@pytest.mark.parametrize("chosen,code", [("bogus", 2), ("osmesa", 2), ("egl", 0)])
+def test_doctor_fails_when_mujoco_gl_names_a_backend_that_cannot_render(chosen, code, monkeypatch, capsys):
+    """A run would fail to render under such a MUJOCO_GL, so doctor must not say all is well."""
+    monkeypatch.setenv("MUJOCO_GL", chosen)
+    monkeypatch.setattr(doctor, "available_backends", lambda: ["egl", "osmesa"])
+    monkeypatch.setattr(doctor, "render_rates", lambda b: {"48px_shadow_1024": 400.0} if b == "egl" else "error: no")
+    assert doctor.main([]) == code
+    err = capsys.readouterr().err
+    assert ("names no backend that renders here (rendering: egl)" in err) == (code == 2)
