@@ -10,7 +10,6 @@ false ordering <= 5%, false regression <= 5% a night, power >= 80% where the tie
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

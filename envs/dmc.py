@@ -111,8 +111,10 @@ class DMCEnv(gym.Env):
             model = self._env.physics.model.ptr
             if cfg.shadow_size is not None:
                 model.vis.quality.shadowsize = int(cfg.shadow_size)
-            model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
-            model.vis.global_.offheight = max(model.vis.global_.offheight, size)
+            # The offscreen buffer exactly the frame: the models' 640x480 default is cleared and
+            # multisample-resolved whole on every frame, which on software GL costs more than the
+            # 84x84 scene. Frames are bit-identical either way (tests/envs/test_dmc.py).
+            model.vis.global_.offwidth = model.vis.global_.offheight = size
             self._renderer = mujoco.Renderer(model, size, size)
             self._shadow_flag = mujoco.mjtRndFlag.mjRND_SHADOW
             self.frame_shape = (3, size, size)

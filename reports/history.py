@@ -16,7 +16,6 @@ import hashlib
 import json
 import math
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 

@@ -164,9 +164,9 @@ def aggregate_section(report: dict, charts: dict[str, str]) -> Section:
     rows = [[arm, str(a["tasks"]), str(a["runs"]), *(f"{fmt(a[k][0], 3)} [{fmt(a[k][1], 3)}, {fmt(a[k][2], 3)}]"
                                                       for k in ("iqm", "mean", "optimality_gap"))]
             for arm, a in agg.items()]
-    blocks = [f"Scores normalized by the paper's value at the same budget (1 = the paper's number), from the value "
-              f"checks this sweep reached; 95% intervals from a stratified bootstrap over seeds within each "
-              f"task/budget cell (rliable). A summary: the per-task checks decide.",
+    blocks = ["Scores normalized by the paper's value at the same budget (1 = the paper's number), from the value "
+              "checks this sweep reached; 95% intervals from a stratified bootstrap over seeds within each "
+              "task/budget cell (rliable). A summary: the per-task checks decide.",
               Table(["arm", "task/budget cells", "runs", "IQM", "mean", "optimality gap"], rows)]
     blocks += [Chart(charts[n], n) for n in ("aggregate_intervals.svg", "aggregate_profile.svg") if n in charts]
     return Section("Across tasks", blocks, id="aggregate")

@@ -120,3 +120,27 @@ def test_shadows_off_drops_only_the_shadow_and_every_frame_keeps_it_off():
     again = make(image_size=48, shadows=False)
     c, _ = again.reset(seed=0)
     assert np.array_equal(b, c)
+
+
+@pytest.mark.parametrize("task,size,shadows", [("cartpole_swingup", 32, True), ("walker_walk", 48, False),
+                                               ("quadruped_walk", 24, True)])
+def test_the_frame_sized_offscreen_buffer_renders_the_models_default_buffers_frames(task, size, shadows):
+    """DMCEnv sizes the offscreen buffer to the frame (a speed setting): the same physics state
+    renders to the same bytes as in the models' own 640x480 buffer."""
+    import mujoco
+
+    env = make(task, image_size=size, shadows=shadows)
+    env.reset(seed=3)
+    for _ in range(2):
+        env.step(np.full(env.action_space.shape, 0.5, np.float32))
+    model, data = env._env.physics.model.ptr, env._env.physics.data.ptr
+    assert (model.vis.global_.offwidth, model.vis.global_.offheight) == (size, size)
+    ours = env._render()
+    model.vis.global_.offwidth, model.vis.global_.offheight = 640, 480
+    wide = mujoco.Renderer(model, size, size)
+    wide.update_scene(data, camera=env._camera)
+    if not shadows:
+        wide.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    theirs = np.ascontiguousarray(wide.render().transpose(2, 0, 1))
+    wide.close()
+    assert np.array_equal(ours, theirs)

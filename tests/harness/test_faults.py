@@ -22,7 +22,7 @@ import pytest
 import torch
 
 from harness import locks, records
-from harness.runner import Interrupted, RunError, execute, prepare
+from harness.runner import Interrupted, execute
 from tests.harness import fault_toy
 from tests.harness.fault_toy import toy_spec
 

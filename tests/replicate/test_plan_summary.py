@@ -2,7 +2,6 @@
 replay memory, device) and an estimated wall time from a short, cached measurement; over 24 h a
 warning names the alternatives; the per-run lines collapse to a table unless asked for."""
 
-import json
 
 import pytest
 
