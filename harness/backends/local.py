@@ -48,12 +48,14 @@ def _child(fn_bytes: bytes, job_bytes: bytes, threads: int, parent: int,
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT))
         if os.getppid() != parent:
             return
-    limit_threads(threads)
-    fn, job = pickle.loads(fn_bytes), pickle.loads(job_bytes)
     try:
+        limit_threads(threads)
+        fn, job = pickle.loads(fn_bytes), pickle.loads(job_bytes)  # imports the run's modules
         status = fn(job)
     except KeyboardInterrupt:
-        sys.exit(130)  # interrupted after its checkpoint: no status, the parent is stopping
+        # interrupted after its checkpoint, or still starting (unpickling imports its modules, and
+        # a Ctrl-C there must not print a traceback): no status, the parent is stopping
+        sys.exit(130)
     except Exception:
         traceback.print_exc()
         status = "failed"

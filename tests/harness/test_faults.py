@@ -467,6 +467,7 @@ def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ start-up, pool parent
+@pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
 def test_sigterm_or_ctrl_c_at_cli_start_up_exits_130_without_a_traceback(tmp_path):
     for sig in (signal.SIGTERM, signal.SIGINT):
         p = subprocess.Popen([sys.executable, "-m", "replicate", "redq", "--dry-run"], cwd=ROOT, env=ENV,
@@ -498,6 +499,7 @@ except KeyboardInterrupt:
 """
 
 
+@pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
 def test_sigterm_to_a_local_pool_parent_exits_130_and_its_runs_resume(tmp_path):
     env = dict(ENV, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests" / "harness")]))
     p = subprocess.Popen([sys.executable, "-c", POOL, str(tmp_path), str(ROOT / "tests" / "harness")], cwd=ROOT,
