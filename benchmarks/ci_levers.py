@@ -28,8 +28,13 @@ from typing import Any
 
 import torch
 
-ARMS = {"drqv2": ("drqv2", "cartpole_balance"), "drq": ("drq", "cartpole_swingup"),
-        "rad": ("rad-crop", "cartpole_swingup")}
+PIXEL_PAPERS = ("drqv2", "drq", "rad")
+
+
+def gated(paper) -> tuple[str, str]:
+    """The arm and task the paper's ci tier runs (its first of each: every pixel ci tier has one)."""
+    tier = paper.protocol().tiers["ci"]
+    return tier.arms[0], tier.tasks[0]
 LEVERS: dict[str, dict] = {
     "tier": {}, "shadows on": {"env": {"shadows": True}}, "shadows off": {"env": {"shadows": False}},
     "bf16": {"agent": {"autocast_bf16": True}}, "compiled": {},
@@ -40,7 +45,7 @@ LEVERS: dict[str, dict] = {
 def _spec(paper, delta: dict, seed_steps: int):
     from harness.runner import RunSpec
 
-    arm, task = ARMS[paper.name]
+    arm, task = gated(paper)
     proto = paper.protocol()
     tier = proto.tiers["ci"]
     s = proto.resolve("ci", arm, task)
@@ -96,7 +101,7 @@ def project(paper, rates: dict[str, float], workers: int) -> dict[str, float]:
     """The tier's wall time at ``rates``: its plan's figures, ``workers`` runs at a time."""
     from harness.runner import RunSpec
 
-    arm, task = ARMS[paper.name]
+    arm, task = gated(paper)
     proto = paper.protocol()
     tier = proto.tiers["ci"]
     s = proto.resolve("ci", arm, task).as_dict()
@@ -176,12 +181,12 @@ def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None)
 
     keep_freed_memory()  # as every run does (harness.runner)
     torch.set_num_threads(1)
-    names = [n for n in ARMS if papers and n in papers and (only is None or n == only)]
+    names = [n for n in PIXEL_PAPERS if papers and n in papers and (only is None or n == only)]
     out: dict[str, Any] = {"threads": 1, "cpu": _cpu(), "bf16_matrix_units": _has_amx(), "workers": workers,
                            "steps_per_lever": steps}
     for name in names:
         paper = papers[name]
-        tier_settings = paper.protocol().resolve("ci", *ARMS[name]).as_dict()
+        tier_settings = paper.protocol().resolve("ci", *gated(paper)).as_dict()
         time_lever(paper, "tier", 8)  # warm-up, not reported: the first trainer of a process is slower
         levers: dict[str, Any] = {}
         for lever, delta in LEVERS.items():

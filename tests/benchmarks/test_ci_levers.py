@@ -9,7 +9,7 @@ def test_projection_is_the_plan_at_the_measured_rates():
     paper = PAPERS["drqv2"]
     proto = paper.protocol()
     tier = proto.tiers["ci"]
-    s = proto.resolve("ci", *ci_levers.ARMS["drqv2"]).as_dict()
+    s = proto.resolve("ci", *ci_levers.gated(paper)).as_dict()
     rates = {"s_per_update": 0.1, "s_per_collected_step": 0.01, "s_per_eval_episode": 2.0}
     got = ci_levers.project(paper, rates, workers=2)
     steps = tier.budget // s["env"]["action_repeat"]
