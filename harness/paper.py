@@ -22,7 +22,8 @@ class Paper:
     build_trainer: Callable[[RunSpec], Trainer]
     """One run's trainer from its resolved spec (module-level, so the backends can pickle it)."""
     plan_figures: Callable[[RunSpec], dict[str, Any]]
-    """What ``--dry-run`` shows: at least ``updates`` and ``replay_bytes``; ValueError refuses the run."""
+    """What ``--dry-run`` shows: at least ``updates`` and ``replay_bytes``; ValueError refuses the run.
+    The same for every seed (a sweep asks once per arm and task: some papers build an env to answer)."""
     learning_disabled: dict[str, dict[str, Any]] = field(default_factory=dict)
     """The settings delta of the lr=0 control (``replicate.lr0_control``)."""
     ci_smoke_budget: int | None = None

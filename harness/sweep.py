@@ -60,6 +60,7 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
             resolved = proto.resolve(tier, base, task)
             settings = (resolved.merged(var.delta) if var else resolved).as_dict()
             b = budget if budget is not None else proto.budget(tier, task)
+            figures = None  # a run's cost does not depend on its seed: asked once per arm and task
             for seed in seeds if seeds is not None else t.seeds:
                 run_dir = Path(out) / paper.name / tier / arm / task / f"seed_{seed}"
                 spec = RunSpec(paper=paper.name, tier=tier, arm=arm, task=task, seed=int(seed), budget=int(b),
@@ -69,7 +70,7 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
                 ar = int(settings["env"].get("action_repeat", 1))
                 steps = agent_steps_for(spec.budget, ar)
                 try:
-                    figures = paper.plan_figures(spec)
+                    figures = figures or paper.plan_figures(spec)
                 except ValueError as e:
                     if var:
                         raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None

@@ -144,5 +144,25 @@ def main(argv: list[str]) -> int:
     return 0 if status in ("ok", "skipped") else 1
 
 
+def forked_main(argv: list[str], env: dict, cwd: str, out_path: str, err_path: str,
+                fsize_limit: int | None = None) -> None:
+    """``python -m tests.harness.fault_toy ARGV`` in a process forked from a server that imported
+    this module (and torch) once (tests/harness/test_faults.py's ``run_toy``): the same process
+    (real signals, SIGKILL, exit status, stdout and stderr in files) without the 2-4 s start-up."""
+    os.environ.clear()
+    os.environ.update(env)
+    os.chdir(cwd)
+    for fd, path in ((1, out_path), (2, err_path)):
+        f = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(f, fd)
+        os.close(f)
+    if fsize_limit is not None:  # a full disk: the write fails with EFBIG instead of SIGXFSZ
+        import resource
+
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (fsize_limit, fsize_limit))
+    sys.exit(main(argv))
+
+
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -4,18 +4,22 @@ a documented state (exit 0/1/2/130, one line, no traceback) and the same command
 to the eval.csv of a straight run: no row lost, none duplicated. The README counts the cases.
 
 The runs are tests/harness/fault_toy.py's: the real runner on a trainer that takes microseconds,
-in a subprocess so that signals and SIGKILL are real."""
+each in a process of its own (forked from a server that imported it once) so that signals and
+SIGKILL are real."""
 
 from __future__ import annotations
 
 import csv
 import json
+import multiprocessing
 import os
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -31,11 +35,30 @@ BUDGET = 70
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 
 
+FORKS = multiprocessing.get_context("forkserver")
+FORKS.set_forkserver_preload(["tests.harness.fault_toy"])  # torch and the runner, imported once
+
+
 def run_toy(run_dir: Path, budget: int = BUDGET, faults: dict | None = None, seed: int = 0,
-            timeout: float = 120, extra_env: dict | None = None, preexec=None) -> subprocess.CompletedProcess:
+            timeout: float = 120, extra_env: dict | None = None,
+            fsize_limit: int | None = None) -> subprocess.CompletedProcess:
+    """``python -m tests.harness.fault_toy RUN_DIR BUDGET SEED`` as a process of its own, forked
+    from a server that has imported it (fault_toy.forked_main): every signal, kill and exit status
+    is a real process's, without the 2-4 s import of torch a run. The CLI's own start-up is the
+    subject of the tests that start ``python -m replicate``."""
     env = dict(ENV, TOY_FAULTS=json.dumps(faults or {}), **(extra_env or {}))
-    return subprocess.run([sys.executable, "-m", "tests.harness.fault_toy", str(run_dir), str(budget), str(seed)],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout, preexec_fn=preexec)
+    argv = [str(run_dir), str(budget), str(seed)]
+    with tempfile.TemporaryDirectory() as logs:  # not beside the run: some runs are on a full disk
+        out, err = Path(logs, "stdout"), Path(logs, "stderr")
+        p = FORKS.Process(target=fault_toy.forked_main, args=(argv, env, str(ROOT), str(out), str(err), fsize_limit))
+        p.start()
+        p.join(timeout)
+        if p.is_alive():
+            p.kill()
+            p.join()
+            raise subprocess.TimeoutExpired(["fault_toy", *argv], timeout)
+        texts = [f.read_text() if f.exists() else "" for f in (out, err)]
+    return subprocess.CompletedProcess(["fault_toy", *argv], p.exitcode, *texts)
 
 
 def rows(run_dir: Path, name: str = "eval.csv", drop=("wall_s",)) -> list[dict]:
@@ -153,20 +176,11 @@ def test_sigkill_at_completion_never_duplicates_the_final_evaluation(fault, tmp_
 
 
 # ------------------------------------------------------------------------ resource faults
-def _fsize_limit(nbytes: int):
-    def limit():
-        import resource
-
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead
-        resource.setrlimit(resource.RLIMIT_FSIZE, (nbytes, nbytes))
-    return limit
-
-
 def test_a_failed_write_stops_the_run_with_one_line_and_the_same_command_finishes(tmp_path, straight):
     run = tmp_path / "run"
     assert run_toy(run, budget=14).returncode == 0  # a first good checkpoint...
     size = (run / "checkpoint.pt").stat().st_size
-    p = run_toy(run, budget=BUDGET, preexec=_fsize_limit(size - 64))  # ...none of the next fits
+    p = run_toy(run, budget=BUDGET, fsize_limit=size - 64)  # ...none of the next fits
     assert p.returncode == 1, p.stderr
     no_traceback(p)
     err = [line for line in p.stderr.splitlines() if line.strip()]
@@ -569,11 +583,11 @@ def test_an_unreachable_ray_cluster_is_exit_2_with_one_line(tmp_path, capsys, mo
     (["--budget", "1e99"], "the most a run can plan is 1e+10"),
     (["--budget", "1e3k"], "an exponent or a suffix"),
 ])
-def test_bad_input_is_refused_at_parse_time_within_seconds(args, needle, capsys):
-    t0 = time.monotonic()
+def test_bad_input_is_refused_at_parse_time(args, needle, capsys, monkeypatch):
+    calls = _count_plan_figures(monkeypatch)
     code, err = _cli(["redq", "--tier", "ci", *args, "--dry-run"], capsys)
     assert code == 2 and needle in err and err.count("\n") == 1, err
-    assert time.monotonic() - t0 < 10
+    assert calls == []  # refused before any run was sized (no env built)
 
 
 def test_a_non_utf8_out_is_refused(capsys):
@@ -581,10 +595,24 @@ def test_a_non_utf8_out_is_refused(capsys):
     assert code == 2 and "not valid UTF-8" in err
 
 
-def test_the_largest_accepted_plan_prints_within_seconds(capsys):
-    t0 = time.monotonic()
-    code, _ = _cli(["redq", "--tier", "ci", "--seeds", "0-999", "--dry-run"], capsys)
-    assert code == 0 and time.monotonic() - t0 < 30
+def _count_plan_figures(monkeypatch) -> list:
+    """The specs redq's plan_figures is asked about (it builds an env for each)."""
+    from replications import PAPERS
+
+    calls, paper = [], PAPERS["redq"]
+    monkeypatch.setitem(PAPERS, "redq", replace(paper, plan_figures=lambda spec: calls.append(spec.key)
+                                                or paper.plan_figures(spec)))
+    return calls
+
+
+def test_the_largest_accepted_plan_sizes_each_arm_and_task_once(capsys, monkeypatch):
+    from replicate import cli
+
+    calls = _count_plan_figures(monkeypatch)
+    monkeypatch.setenv("REPLICATE_NO_ESTIMATE", "1")  # the estimate times one run, whatever the seed count
+    code = cli.main(["redq", "--tier", "ci", "--seeds", "0-999", "--dry-run"])
+    assert code == 0 and "summary: 1000 run(s)" in capsys.readouterr().out
+    assert len(calls) == 1  # not once a seed: 1000 env builds took 10-17 s (the seed changes no figure)
 
 
 def test_an_interrupted_sweep_says_the_command_that_resumes_it(tmp_path):

@@ -1,6 +1,7 @@
 """The contract every paper's trainer keeps with the runner, one parametrized test per claim over
-``replications.PAPERS``: the same seed twice gives the same evaluations, a run interrupted (at an
-episode boundary) and resumed equals a straight run, and a finished run is skipped.
+``replications.PAPERS``: a run interrupted (at an episode boundary) and resumed equals a straight
+run, which is also "the same seed twice gives the same evaluations" (a second run in the same
+process, all of whose later rows depend on its first half's training), and a finished run is skipped.
 
 Each paper runs its ci tier's gated arm at a toy size (the deltas below); per-paper tests keep the
 claims that are the paper's own (its update counts, its extra columns)."""
@@ -32,7 +33,7 @@ CASES = {
     "drq": ("drq", "cartpole_swingup", PIXEL | {"run": {**PIXEL["run"], "random_steps": 50}}, 2000, 1000),
     "rad": ("rad-crop", "cartpole_swingup", PIXEL | {"run": {**PIXEL["run"], "random_steps": 50}}, 2000, 1000),
     "redq": ("redq", "Pendulum-v1", STATE | {"agent": {**STATE["agent"], "utd": 2}}, 400, 200),
-    "droq": ("droq", "pendulum", STATE, 400, 200),
+    "droq": ("droq", "pendulum", STATE | {"agent": {**STATE["agent"], "utd": 2}}, 400, 200),
     "lidar": ("random", "toy", {"env": {"n_train_drives": 1, "train_frames": [10, 10], "val_frames": 6,
                                         "scan_every": 4},
                                 "agent": {"memory": 32, "batch": 4, "learning_starts": 4, "mapper_updates_per_batch": 1},
@@ -82,11 +83,10 @@ def cache(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("paper", sorted(CASES))
 def test_trainer_contract(paper, tmp_path, cache):
     build = PAPERS[paper].build_trainer
-    a, b = spec_for(paper, tmp_path / "a", cache), spec_for(paper, tmp_path / "b", cache)
+    a = spec_for(paper, tmp_path / "a", cache)
     assert execute(a, build, quiet=True) == "ok"
-    assert execute(b, build, quiet=True) == "ok"
     straight = evaluations(a.run_dir)
-    assert len(straight) >= 3 and straight == evaluations(b.run_dir)  # determinism
+    assert len(straight) >= 3
     assert json.loads((Path(a.run_dir) / "done.json").read_text())["env_steps"] >= a.budget
     manifest = json.loads((Path(a.run_dir) / "manifest.json").read_text())
     assert "torch" in manifest["versions"] and manifest["settings_hash"] == a.settings_hash
@@ -98,6 +98,8 @@ def test_trainer_contract(paper, tmp_path, cache):
     assert (Path(resumed.run_dir) / "checkpoint.pt").exists()
     assert evaluations(resumed.run_dir) == straight[:len(evaluations(resumed.run_dir))]  # rows so far kept
     assert execute(resumed, build, quiet=True) == "ok"
-    assert evaluations(resumed.run_dir) == straight  # resume equals a straight run
+    # Resume equals a straight run. This is also the determinism check: the same seed a second time
+    # in this process, whose first half's training (before the checkpoint) every later row depends on.
+    assert evaluations(resumed.run_dir) == straight
 
     assert execute(a, build, quiet=True) == "skipped"  # a finished run is skipped

@@ -56,6 +56,19 @@ def test_plan_figures_are_those_recorded_before_the_move(tmp_path):
     assert now == recorded
 
 
+def test_a_runs_plan_figures_do_not_depend_on_its_seed(tmp_path):
+    """sweep.plan asks each arm and task once, for its first seed, and gives every seed those figures."""
+    from harness import sweep
+
+    for paper in PAPERS.values():
+        proto = paper.protocol()
+        for name, tier in proto.tiers.items():
+            _, (first, other) = sweep.plan(paper, name, str(tmp_path), arms=tier.arms[:1], tasks=tier.tasks[:1],
+                                           seeds=(0, 7))
+            assert paper.plan_figures(other.spec) == paper.plan_figures(first.spec), (paper.name, name)
+            assert (other.updates, other.replay_bytes) == (first.updates, first.replay_bytes)
+
+
 def test_every_resolved_run_table_is_typed():
     for paper in PAPERS.values():
         proto = paper.protocol()

@@ -13,14 +13,14 @@ import replications
 from harness.runner import RunSpec, execute
 from reports import checks as C
 
-TINY_RUN = {"seed_frames": 800, "random_steps": 50, "eval_every_frames": 2000, "eval_episodes": 1,
+TINY_RUN = {"seed_frames": 800, "random_steps": 50, "eval_every_frames": 1000, "eval_episodes": 1,
             "checkpoint_every_frames": 1000, "train_log_every_frames": 500}
 TINY_AGENT = {"batch_size": 8, "hidden_dim": 16, "feature_dim": 8, "filters": 4}
 
 
 def shrink(settings: protocols.Settings) -> protocols.Settings:
     """The same run at a toy size: 24x24 frames (28 rendered before a crop, a 32 canvas for a
-    translate), tiny networks, one evaluation episode at the start and at 2000 env steps."""
+    translate), tiny networks, one evaluation episode at the start and at 1000 env steps (one episode)."""
     env = {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False}
     agent = dict(TINY_AGENT)
     if "render_size" in settings.env:
@@ -49,16 +49,16 @@ def eval_rows(run_dir: Path) -> list[dict]:
 ])
 def test_every_arm_runs_end_to_end_through_the_cli(paper, arms, toy, tmp_path, capsys):
     code = cli.main([paper, "--tier", "paper", "--tasks", "cartpole_swingup", "--arms", *arms, "--seeds", "0",
-                     "--budget", "2000", "--workers", "1", "--out", str(tmp_path), "--quiet"])
+                     "--budget", "1000", "--workers", "1", "--out", str(tmp_path), "--quiet"])
     assert code == 0, capsys.readouterr().err
     for arm in arms:
         run = tmp_path / paper / "paper" / arm / "cartpole_swingup" / "seed_0"
         done = json.loads((run / "done.json").read_text())
-        assert done["status"] == "ok" and done["env_steps"] == 2000 and done["agent_steps"] == 250
+        assert done["status"] == "ok" and done["env_steps"] == 1000 and done["agent_steps"] == 125
         rows = eval_rows(run)
-        assert [int(r["env_steps"]) for r in rows] == [0, 2000]
+        assert [int(r["env_steps"]) for r in rows] == [0, 1000]
         every = 2 if paper == "drqv2" else 1  # DrQ-v2 updates every 2 agent steps, DrQ and RAD every step
-        assert int(rows[-1]["updates"]) == (250 - 800 // 8) // every
+        assert int(rows[-1]["updates"]) == -(-(125 - 800 // 8) // every)  # at agent steps 100, 100 + every, ..., 124
         manifest = json.loads((run / "manifest.json").read_text())
         assert manifest["action_repeat"] == 8
     assert (tmp_path / paper / "paper" / "report.json").exists()
