@@ -239,9 +239,12 @@ def planned_updates(spec: RunSpec) -> int:
     run, sched = RunSettings.of(spec.settings), utd_schedule(spec)
     start = run.seed_frames
     if suite(spec) == "driving":
+        # A round of the a collectors ends at env steps a, 2a, ..., up to the first at or past the
+        # budget, and takes the utd in force there: count those rounds per schedule entry.
         a = run.num_collectors
-        rounds = range(a, spec.budget + a, a)  # env steps after each round
-        return sum(utd_at(s, sched) for s in rounds if s >= start)
+        last = -(-spec.budget // a) * a
+        ends = [s for s, _ in sched[1:]] + [last + 1]
+        return sum(u * _multiples(a, max(s0, start, a), min(s1, last + 1)) for (s0, u), s1 in zip(sched, ends))
     # The off-policy trainer updates before each env step once env_steps >= seed_frames.
     bounds = [s for s, _ in sched] + [spec.budget]
     total = 0
@@ -249,6 +252,11 @@ def planned_updates(spec: RunSpec) -> int:
         lo, hi = max(s0, start), min(s1, spec.budget)
         total += max(0, hi - lo) * u
     return total
+
+
+def _multiples(a: int, lo: int, hi: int) -> int:
+    """How many multiples of ``a`` lie in [lo, hi)."""
+    return max(0, -(-hi // a) - -(-lo // a))
 
 
 @functools.lru_cache(maxsize=None)

@@ -185,3 +185,16 @@ def test_ci_check_fails_at_learning_rate_zero(tmp_path, capsys):
     gated = {c.arm for c in protocols.load_paper("droq").checks if c.required and "ci" in c.tiers}
     n = len(protocols.load_paper("droq").tiers["ci"].seeds)
     assert len(dones) == n * len(gated) and all(d["updates"] == 0 for d in dones)
+
+
+@pytest.mark.parametrize("collectors,budget,seed_frames,schedule", [
+    (3, 1200, 1000, [[0, 3]]), (3, 1201, 999, [[0, 20], [50, 5], [600, 1]]), (4, 1000, 0, [[0, 2], [8, 0], [9, 7]]),
+    (1, 500, 100, [[0, 20], [100, 5], [150, 1]]), (7, 50, 49, [[0, 1], [49, 2], [56, 3]]),
+])
+def test_planned_updates_of_parallel_collectors_count_each_rounds_utd(collectors, budget, seed_frames, schedule,
+                                                                        tmp_path):
+    """The count per schedule entry (closed form, one term an entry) equals a round-by-round sum."""
+    spec = spec_for(tmp_path, "ci", "droq", "racetrack_a3", budget=budget)
+    spec.settings["run"].update(num_collectors=collectors, seed_frames=seed_frames, utd_schedule=schedule)
+    rounds = range(collectors, budget + collectors, collectors)  # env steps at the end of each round
+    assert droq.planned_updates(spec) == sum(utd_at(s, schedule) for s in rounds if s >= seed_frames)
