@@ -344,10 +344,15 @@ def test_a_damaged_checkpoint_is_moved_aside(bad, interrupted_run, straight):
             run / "checkpoint.pt", weights_only=False)["identity"]}, run / "checkpoint.pt")
     else:
         (run / "checkpoint.pt").write_bytes(bad)
+    before = rows(run)
     p = run_toy(run)
     assert p.returncode == 0, p.stderr
     assert rows(run) == straight
-    assert [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert ("unreadable checkpoint" if bad != "wrong keys" else "trainer state does not fit") in p.stderr
+    (aside,) = [d for d in run.iterdir() if d.name.startswith("aside-")]  # the results so far are kept there
+    assert rows(aside) == before and len(before) >= 2
+    if bad != "wrong keys":
+        assert (aside / "checkpoint.pt").read_bytes() == bad
 
 
 def test_a_checkpoint_copied_from_another_seed_is_refused(tmp_path):

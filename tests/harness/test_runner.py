@@ -1,5 +1,6 @@
-"""The runner on DrQ-v2 runs: interruption, damage, mismatches. Determinism, resume equals a
-straight run and finished runs skipped are every paper's contract: test_trainer_contract.py."""
+"""The runner on DrQ-v2 runs: divergence, unwritable places, mismatches. Determinism, resume equals
+a straight run and finished runs skipped are every paper's contract (test_trainer_contract.py);
+interruption and damaged files are the fault suite's (test_faults.py)."""
 
 import json
 import os
@@ -7,8 +8,8 @@ import os
 import pytest
 
 import replications
-from harness.runner import Interrupted, RunError, execute, prepare
-from tests.helpers import eval_rows, interrupting, tiny_spec
+from harness.runner import RunError, execute, prepare
+from tests.helpers import tiny_spec
 
 
 def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):
@@ -17,23 +18,6 @@ def test_resume_with_a_different_protocol_is_refused_naming_fields(tmp_path):
     changed = tiny_spec(tmp_path, budget=1000, extra={"agent": {"lr": 3e-4}})
     with pytest.raises(RunError, match=r"settings\.agent\.lr \(0\.0001 -> 0\.0003\)"):
         prepare(changed)
-
-
-def test_corrupted_checkpoint_is_moved_aside_and_results_kept(tmp_path, capsys):
-    spec = tiny_spec(tmp_path, budget=2000)
-
-    with pytest.raises(Interrupted):
-        execute(spec, interrupting(replications.build_trainer, 1000), quiet=True)
-    ckpt = os.path.join(spec.run_dir, "checkpoint.pt")
-    with open(ckpt, "wb") as f:
-        f.write(b"not a checkpoint")
-    old_rows = eval_rows(spec.run_dir)
-    assert execute(spec, replications.build_trainer, quiet=True) == "ok"
-    assert "unreadable checkpoint" in capsys.readouterr().err
-    aside = [d for d in os.listdir(spec.run_dir) if d.startswith("aside-")]
-    assert len(aside) == 1
-    kept = eval_rows(os.path.join(spec.run_dir, aside[0]))
-    assert kept == old_rows and open(os.path.join(spec.run_dir, aside[0], "checkpoint.pt"), "rb").read() == b"not a checkpoint"
 
 
 def test_non_finite_loss_stops_the_run_as_diverged(tmp_path):
