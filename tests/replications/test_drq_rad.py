@@ -143,8 +143,8 @@ def test_the_ci_check_fails_at_learning_rate_zero(paper, arm, tmp_path):
     evaluations is the same network on other episodes (47-49 and 0.2-0.3 for DrQ's seeds 0 and
     1), so the last one stands for the window here, and `.ci/tiers` runs the whole control
     (python -m replicate.lr0_control) on every commit. DrQ's control is decisively not
-    replicated; RAD's untrained seeds reach 81, so at 6 seeds its interval can touch 120 and read
-    inconclusive: not passed, but not shown false either."""
+    replicated; RAD's untrained seeds reach 125 (seeds 4 and 5), so at 6 seeds its interval can
+    come near the threshold (130) and read inconclusive: not passed, but not shown false either."""
     proto = protocols.load_paper(paper)
     (check,) = [c for c in proto.checks if "ci" in c.tiers]
     task = proto.tiers["ci"].tasks[0]
