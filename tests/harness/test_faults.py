@@ -39,6 +39,16 @@ FORKS = multiprocessing.get_context("forkserver")
 FORKS.set_forkserver_preload(["tests.harness.fault_toy"])  # torch and the runner, imported once
 
 
+@pytest.fixture(scope="module", autouse=True)
+def fork_server():
+    """The server run_toy forks from lives as long as this file's tests: the test files after it on
+    the same process count that process's children (every collector joined)."""
+    yield
+    from multiprocessing import forkserver
+
+    forkserver._forkserver._stop()  # CPython's own tests stop it so; no public call does
+
+
 def run_toy(run_dir: Path, budget: int = BUDGET, faults: dict | None = None, seed: int = 0,
             timeout: float = 120, extra_env: dict | None = None,
             fsize_limit: int | None = None) -> subprocess.CompletedProcess:
