@@ -107,14 +107,30 @@ def test_live_flag_sets_the_switch_the_runner_reads(monkeypatch, capsys):
 
 
 def test_no_viewer_listening_never_blocks_a_run(tmp_path, monkeypatch):
+    """Connecting to no viewer blocks for seconds, so the recorder asks first, with a short
+    timeout, and then never connects: counted, not timed."""
+    import rerun as rr
+
     port = _free_port()
     monkeypatch.setenv(live.ENV, f"rerun+http://127.0.0.1:{port}/proxy")
-    t0 = time.time()
+    probes, real = [], socket.create_connection
+
+    def probe(addr, timeout=None, *args, **kwargs):
+        probes.append((addr, timeout))
+        return real(addr, timeout, *args, **kwargs)
+
+    def connect(self, *args, **kwargs):
+        raise AssertionError("the recorder connected to a port where nothing listens")
+
+    monkeypatch.setattr(live.socket, "create_connection", probe)
+    monkeypatch.setattr(rr.RecordingStream, "connect_grpc", connect)
     rec = live.LiveRecorder.for_run(spec(tmp_path), tmp_path)
     assert rec is not None and rec.viewer is None  # nothing listens there: the file only
     rec.on_eval({"env_steps": 0, "return_mean": 1.0})
     rec.close()
-    assert time.time() - t0 < 4.0
+    assert [addr for addr, _ in probes] == [("127.0.0.1", port)]  # asked once, then left alone
+    assert 0 < probes[0][1] <= 1.0
+    assert (tmp_path / "live.rrd").stat().st_size > 0
 
 
 def _free_port() -> int:
