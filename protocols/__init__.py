@@ -125,6 +125,32 @@ class Check:
 
 
 @dataclass(frozen=True)
+class SyntheticGate:
+    """A pixel paper's per-commit learning gate (``[synthetic_gate]``, ours, never the paper's):
+    its ci-tier arm on a synthetic pixel task (envs/pixel_reach.py) that a pixel agent learns in
+    minutes on CI's CPUs, read by ``python -m replicate.pixel_gate``. It must read replicated,
+    and must not with learning disabled."""
+
+    arm: str
+    task: str
+    seeds: tuple[int, ...]
+    budget: int
+    """Env steps per run; the gate reads the evaluation at the budget."""
+    threshold: float
+    delta: dict[str, dict[str, Any]]
+    """Applied after the ci tier's settings: the gate's own, each a departure from the ci tier."""
+    expected: Expected
+    min_seeds: int = 2
+
+    def check(self, paper: str) -> Check:
+        """The gate as the report's at-least check: the same rule, intervals and seed accounting."""
+        return Check(id=f"{paper}/ci/{self.task}/learns@{self.budget}", kind="at_least", arm=self.arm,
+                     task=self.task, metric=f"return@{self.budget}", budget=self.budget, expected=self.expected,
+                     band=None, statistic="mean", min_seeds=self.min_seeds, required=True, tiers=("ci",),
+                     threshold=self.threshold)
+
+
+@dataclass(frozen=True)
 class Protocol:
     name: str
     title: str
@@ -145,6 +171,12 @@ class Protocol:
     substitution_tasks: tuple[tuple[str, ...] | None, ...] = ()
     """Per substitution, the tasks it concerns (None: the whole paper); a protocol file writes a
     task-specific one as ``{ text = "...", tasks = [...] }``."""
+    synthetic_gate: SyntheticGate | None = None
+
+    def resolve_gate(self) -> Settings:
+        """The synthetic gate's settings: base <- its arm <- the ci tier <- the gate's delta."""
+        g = self.synthetic_gate
+        return self.base.merged(self.arms[g.arm].delta).merged(self.tiers["ci"].delta).merged(g.delta)
 
     def substitutions_for(self, tasks) -> list[str]:
         """The substitutions that concern a sweep of ``tasks``: the paper-wide ones and those
@@ -316,6 +348,7 @@ def load(path: str | Path) -> Protocol:
     tiers = _tiers(r, tasks, arms)
     checks = _checks(r, extra_checks, tasks, arms)
     subs = _substitutions(paper, tasks)
+    gate = _synthetic_gate(r.sub("synthetic_gate"), arms, tiers) if "synthetic_gate" in data else None
     return Protocol(
         name=paper.get("name", str), title=paper.get("title", str), citation=paper.get("citation", str),
         trainer=paper.get("trainer", str, "offpolicy"), agent=paper.get("agent", str),
@@ -323,7 +356,34 @@ def load(path: str | Path) -> Protocol:
         tiers=tiers, checks=checks, substitutions=tuple(t for t, _ in subs),
         path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
         band_rule=paper.get("band_rule", str, ""), substitution_tasks=tuple(only for _, only in subs),
+        synthetic_gate=gate,
     )
+
+
+SYNTHETIC_TASKS = ("pixel_reach",)
+
+
+def _synthetic_gate(gr: _Reader, arms: dict[str, Arm], tiers: dict[str, Tier]) -> SyntheticGate:
+    if "ci" not in tiers:
+        gr.fail("arm", "a synthetic gate builds on the ci tier, and this protocol has none")
+    arm = gr.get("arm", str, tiers["ci"].arms[0])
+    if arm not in arms:
+        gr.fail("arm", f"unknown arm {arm!r}")
+    task = gr.get("task", str)
+    gr.known("task", [task], SYNTHETIC_TASKS, "synthetic task")
+    try:
+        seeds = parse_seeds(gr.get("seeds", (int, list, str)))
+    except ValueError as e:
+        gr.fail("seeds", str(e))
+    budget = gr.get("budget", int)
+    if budget <= 0:
+        gr.fail("budget", f"must be positive, got {budget}")
+    min_seeds = gr.get("min_seeds", int, 2)
+    if len(seeds) < min_seeds:
+        gr.fail("seeds", f"{len(seeds)} seed(s), fewer than min_seeds = {min_seeds}")
+    return SyntheticGate(arm=arm, task=task, seeds=seeds, budget=budget,
+                         threshold=float(gr.get("threshold", (int, float))), delta=gr.delta(),
+                         expected=_expected(gr.sub("expected")), min_seeds=min_seeds)
 
 
 def _substitutions(paper: "_Reader", tasks: dict) -> list[tuple[str, tuple[str, ...] | None]]:

@@ -35,19 +35,24 @@ def control_runs(paper: str, out: str) -> list[sweep.PlannedRun]:
     """The ci tier's runs of the arms its required gates read, with learning disabled."""
     proto, runs = sweep.plan(PAPERS[paper], "ci", out)
     gated = {a for c in proto.checks if c.required and "ci" in c.tiers for a in (c.arm, c.other_arm) if a}
-    delta = PAPERS[paper].learning_disabled
     planned = []
     for r in runs:
         if r.spec.arm not in gated:
             continue
-        settings = protocols.Settings(**r.spec.settings).merged(delta).as_dict()
-        run = settings["run"]
-        if run.get("seed_frames") == "budget":
-            run["seed_frames"] = r.spec.budget
+        settings = disabled_settings(paper, protocols.Settings(**r.spec.settings), r.spec.budget)
         spec = replace(r.spec, settings=settings,
                        settings_hash=protocols.settings_hash({"settings": settings, "control": "lr0"}))
         planned.append(replace(r, spec=spec))
     return planned
+
+
+def disabled_settings(paper: str, settings: protocols.Settings, budget: int) -> dict:
+    """``settings`` with the paper's ``LEARNING_DISABLED`` delta, ``seed_frames = "budget"`` made
+    the run's budget (no gradient step at all)."""
+    out = settings.merged(PAPERS[paper].learning_disabled).as_dict()
+    if out["run"].get("seed_frames") == "budget":
+        out["run"]["seed_frames"] = budget
+    return out
 
 
 def evaluation_frames(budget: int, every: int, action_repeat: int) -> list[int]:

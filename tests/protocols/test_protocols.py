@@ -109,3 +109,31 @@ def test_metric_frames_are_written_as_budgets_are():
     assert protocols.metric_span("return@300k") == (None, 300_000)
     assert protocols.metric_span("return@80k..100_000") == (80_000, 100_000)
     assert protocols.metric_span("return@0..1M") == (0, 1_000_000)
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda s: s.replace('task = "pixel_reach"', 'task = "cartpole_swingup"', 1),
+     "synthetic_gate.task: unknown synthetic task 'cartpole_swingup'"),
+    (lambda s: s.replace("seeds = 4\nbudget = 1500", "seeds = 1\nbudget = 1500", 1),
+     "synthetic_gate.seeds: 1 seed(s), fewer than min_seeds = 2"),
+    (lambda s: s.replace("budget = 1500\nthreshold = 15.0", "budget = 0\nthreshold = 15.0", 1),
+     "synthetic_gate.budget: must be positive"),
+    (lambda s: s.replace("run = { seed_frames = 500, eval_every_frames = 500", "run = { seed_frame = 500, eval_every_frames = 500", 1),
+     "synthetic_gate.run.seed_frame: unknown run setting"),
+])
+def test_a_broken_synthetic_gate_names_its_key(tmp_path, edit, message):
+    src = (Path(protocols.PROTOCOL_DIR) / "drq.toml").read_text()
+    assert "[synthetic_gate]" in src
+    path = tmp_path / "drq.toml"
+    path.write_text(edit(src))
+    with pytest.raises(ProtocolError) as e:
+        protocols.load(path)
+    assert str(e.value).startswith("drq.toml: ") and message in str(e.value)
+
+
+def test_the_synthetic_gate_resolves_after_the_ci_tier():
+    p = protocols.load_paper("rad")
+    s = p.resolve_gate()
+    assert s.env["action_repeat"] == 1 and s.env["render_size"] == 38  # its own, then the ci tier's crop
+    assert s.agent["hidden_dim"] == 128 and s.agent["batch_size"] == 32 and s.agent["augmentations"] == ["crop"]
+    assert p.synthetic_gate.check("rad").metric == "return@1500"

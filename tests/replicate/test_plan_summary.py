@@ -34,13 +34,14 @@ def test_dry_run_ends_with_a_summary_and_an_estimate(fake_measure, capsys):
     assert code == 0
     lines = out.splitlines()
     summary = next(ln for ln in lines if ln.startswith("summary:"))
-    assert "4 run(s)" in summary and "400k frames = 50k agent steps" in summary and "24k updates" in summary
+    assert "5 run(s)" in summary and "500k frames = 62.5k agent steps" in summary and "30k updates" in summary
     assert "GiB a run" in summary and "for 2 at once" in summary
     assert any(ln.startswith("device: cpu") and "backend local, 2 worker(s)" in ln for ln in lines)
     # a run (ci tier): 100k frames + 6 evaluations x 5 episodes x 1000 frames at 1 ms, 6k updates at 0.5 s
     run_s = (100_000 + 6 * 5 * 1000) * 0.001 + 6000 * 0.5
     est = next(ln for ln in lines if ln.startswith("estimate:"))
-    assert f"about {estimate.duration(2 * run_s)} on this machine for the 4 run(s) left, at 2 worker(s)" in est
+    # 5 equal runs on 2 workers, longest first onto the least loaded: 3 runs one after another
+    assert f"about {estimate.duration(3 * run_s)} on this machine for the 5 run(s) left, at 2 worker(s)" in est
     assert "WARNING" not in out and fake_measure == [("drqv2", 1)]  # one arm measured, at a worker's threads
 
 
