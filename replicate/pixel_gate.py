@@ -59,11 +59,14 @@ def verdict(paper: str, gate_dir: Path) -> C.CheckResult:
 
 def run_gate(paper: str, out: str, workers: int, learning: bool) -> C.CheckResult:
     runs = gate_runs(paper, out, learning)
+    g = PAPERS[paper].protocol().synthetic_gate
+    gate_dir = Path(runs[0].spec.run_dir).parents[2]
+    rep.record_request(gate_dir, [g.arm], [g.task], g.seeds, g.budget)  # the report counts seeds that never ran
     fn = lr0_control.evaluate_one if not learning and lr0_control._runs_evaluations_only(runs[0].spec) else None
     sweep.run(runs, build_trainer, "local", workers, quiet=True, fn=fn)
-    gate_dir = Path(runs[0].spec.run_dir).parents[2]
+    rep.write(gate_dir)  # report.md for readers: the same check, the same seeds
     res = verdict(paper, gate_dir)
-    row = {"check": PAPERS[paper].protocol().synthetic_gate.check(paper).id, "learning": learning,
+    row = {"check": g.check(paper).id, "learning": learning,
            "verdict": res.verdict, "reason": res.reason, "value": res.value, "ci95": list(res.ci95),
            "seeds": res.seeds}
     (gate_dir / "gate.json").write_text(json.dumps(row, indent=1) + "\n")

@@ -317,7 +317,8 @@ def build(tier_dir: Path) -> dict:
     pairs = set(asked)
     sweep_budget = max([r.budget for r in runs] + [int(q.get("budget", 0)) for q in read_requests(tier_dir)])
     rows, skipped = [], 0
-    for check in proto.checks:
+    gate = (proto.synthetic_gate.check(paper),) if proto.synthetic_gate else ()  # its runs: replicate.pixel_gate
+    for check in proto.checks + gate:
         if tier not in check.tiers or (check.arm, check.task) not in pairs:
             continue
         if check.other_arm and (check.other_arm, check.task) not in pairs:

@@ -83,6 +83,8 @@ def test_a_tiny_gate_runs_end_to_end_and_its_exit_status_says_which_way(tmp_path
     for kind in ("synthetic", "synthetic-lr0"):
         gate = json.loads((tmp_path / "drq" / kind / "gate.json").read_text())
         assert gate["seeds"] == 2 and gate["verdict"] != "replicated"
+        report = json.loads((tmp_path / "drq" / kind / "report.json").read_text())
+        assert [(c["id"], c["verdict"]) for c in report["checks"]] == [("drq/ci/pixel_reach/learns@520", gate["verdict"])]
         done = json.loads((tmp_path / "drq" / kind / "drq" / "pixel_reach" / "seed_1" / "done.json").read_text())
         assert done["status"] == "ok" and done["env_steps"] == 520
         assert (done["updates"] > 0) == (kind == "synthetic")
