@@ -34,12 +34,12 @@ def fake_gate_runs(root: Path, paper: str, finals: dict[int, float | None], stat
 
 
 def test_the_pixel_papers_ci_cannot_run_in_full_have_measured_gates():
-    """drqv2 has none yet: on this task DDPG's evaluations swing by 5-7 between evaluations
-    (replications/drqv2.md), so 4 seeds read inconclusive; CI runs its smoke and control only."""
+    """Each measured on at least 4 seeds with its lr=0 values; drqv2's needs a discount that fits
+    the task's 25-step episodes (at the official 0.99 it read inconclusive, protocols/drqv2.toml)."""
     smoke = sorted(name for name, p in PAPERS.items() if p.ci_smoke_budget is not None)
     assert smoke == ["drq", "drqv2", "rad"]
     gated = [name for name in smoke if PAPERS[name].protocol().synthetic_gate is not None]
-    assert gated == ["drq", "rad"]
+    assert gated == ["drq", "drqv2", "rad"]
     for name in gated:
         g = PAPERS[name].protocol().synthetic_gate
         assert g.expected.source.startswith("measured") and len(g.expected.per_seed) >= len(g.seeds) >= 4, name
@@ -47,7 +47,7 @@ def test_the_pixel_papers_ci_cannot_run_in_full_have_measured_gates():
         assert str(g.budget) in g.expected.source and "lr=0" in g.expected.source, name
 
 
-@pytest.mark.parametrize("paper", ["drq", "rad"])
+@pytest.mark.parametrize("paper", ["drq", "drqv2", "rad"])
 def test_the_gate_passes_on_learned_seeds_and_fails_on_untrained_or_missing_ones(tmp_path, paper):
     g = PAPERS[paper].protocol().synthetic_gate
     hi, lo = g.threshold + 6, g.threshold - 9
@@ -89,3 +89,14 @@ def test_a_tiny_gate_runs_end_to_end_and_its_exit_status_says_which_way(tmp_path
         assert done["status"] == "ok" and done["env_steps"] == 520
         assert (done["updates"] > 0) == (kind == "synthetic")
     assert pixel_gate.main(["redq"]) == 0  # no synthetic gate: nothing to run, as the lr=0 control says
+
+
+def test_drqv2_gate_changes_only_its_own_settings():
+    """The gate's discount and update period are the gate's: the ci and paper tiers keep the
+    official 0.99 and an update every 2nd step."""
+    proto = PAPERS["drqv2"].protocol()
+    gate = proto.resolve_gate().as_dict()
+    assert gate["run"]["discount"] == 0.9 and gate["agent"]["update_every_steps"] == 1
+    for tier in ("ci", "paper"):
+        s = proto.resolve(tier, "drqv2", proto.tiers[tier].tasks[0]).as_dict()
+        assert s["run"]["discount"] == 0.99 and s["agent"]["update_every_steps"] == 2, tier
