@@ -27,6 +27,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import runner, sweep
 from replications import PAPERS, build_trainer
+from harness.lidar_trainer import LidarTrainer
 from harness.offpolicy import OffPolicyTrainer
 from reports import report as rep
 
@@ -89,9 +90,9 @@ def gate_frames(spec, frames: list[int]) -> list[int]:
 
 
 def evaluate_untouched(spec, quiet: bool = True) -> str:
-    """A learning-disabled off-policy run, evaluations only: with lr 0 and no gradient step
-    (``seed_frames`` = budget) the agent never changes, and the off-policy trainer evaluates on
-    its own env seeded by the evaluation index, so collecting the budget's random steps cannot
+    """A learning-disabled run, evaluations only (``_runs_evaluations_only`` says where that is
+    exact): the agent never changes, and evaluation runs on its own env seeded by the evaluation
+    (off-policy: its index; lidar: the validation seed), so the budget's training steps cannot
     change one evaluation. Writes the run directory the runner would (manifest, eval.csv,
     done.json) with the evaluations the ci checks read (``gate_frames``), for the cost of those
     evaluations; ``test_lr0_control`` pins them equal to a full run's."""
@@ -132,12 +133,17 @@ def evaluate_one(job) -> str:
 
 
 def _runs_evaluations_only(spec) -> bool:
-    """Whether a control run may skip collection: an off-policy trainer that never updates."""
-    if RunSettings.of(spec.settings).seed_frames < spec.budget:
-        return False
+    """Whether a control run may skip training because nothing training does can change an
+    evaluation: an off-policy trainer with no gradient step before the budget, or the lidar trainer
+    with its mapper at lr 0 (Adam's step is the learning rate times its direction, exactly 0) and
+    a planner that does not learn, whose validation drive and rays are seeded by the evaluation."""
     trainer = build_trainer(spec)
     try:
-        return isinstance(trainer, OffPolicyTrainer)
+        if isinstance(trainer, OffPolicyTrainer):
+            return RunSettings.of(spec.settings).seed_frames >= spec.budget
+        if isinstance(trainer, LidarTrainer):
+            return trainer.cfg.mapper_lr == 0 and not trainer.planner.trainable
+        return False
     finally:
         trainer.close()
 

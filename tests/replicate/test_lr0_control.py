@@ -78,3 +78,37 @@ def test_the_control_evaluates_what_the_gates_read(tmp_path, monkeypatch):
     paper = SimpleNamespace(protocol=lambda: SimpleNamespace(checks=[steps]))
     monkeypatch.setitem(control.PAPERS, "toy", paper)
     assert control.gate_frames(replace(drqv2, paper="toy"), frames) == frames
+
+
+def test_the_lidar_control_may_skip_training_and_writes_what_a_full_lr0_run_writes(tmp_path):
+    """Random rays train nothing but the mapper, and at mapper lr 0 Adam's step is exactly 0:
+    every evaluation of a full lr=0 run equals the evaluations-only one; at the real lr it may not
+    skip (the learning run is the gate)."""
+    from dataclasses import replace
+
+    import replications
+    from harness.runner import RunSpec, execute
+    from tests.harness.test_trainer_contract import CASES
+    from tests.helpers import eval_rows
+
+    arm, task, delta, budget, _ = CASES["lidar"]
+    proto = control.protocols.load_paper("lidar")
+
+    def spec(where, lr):
+        s = proto.resolve("ci", arm, task).merged(delta).merged(
+            {"agent": {"mapper_lr": lr}, "env": {"cache_dir": str(tmp_path / "cache")}}).as_dict()
+        return RunSpec(paper="lidar", tier="ci", arm=arm, task=task, seed=0, budget=budget, settings=s,
+                       settings_hash=control.protocols.settings_hash({"settings": s}), protocol_sha=proto.sha256,
+                       run_dir=str(tmp_path / where / "seed_0"), learner=proto.arms[arm].learner)
+
+    full = spec("full", 0.0)
+    assert execute(full, replications.build_trainer, quiet=True) == "ok"
+    quick = replace(full, run_dir=str(tmp_path / "quick" / "seed_0"))
+    assert control._runs_evaluations_only(quick)
+    assert not control._runs_evaluations_only(spec("learning", 3e-3))
+    assert control.evaluate_untouched(quick) == "ok"
+    drop = ("wall_s", "updates")  # the full run counts mapper updates it made at lr 0
+    slow, fast = eval_rows(full.run_dir, drop), eval_rows(quick.run_dir, drop)
+    by_frames = {r["env_steps"]: r for r in slow}
+    assert fast and all(r == by_frames[r["env_steps"]] for r in fast)
+    assert len({r["return_mean"] for r in slow}) == 1  # untouched: every evaluation the same
