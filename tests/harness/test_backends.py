@@ -148,7 +148,10 @@ def test_interrupted_local_sweep_resumes(tmp_path: Path) -> None:
     """Ctrl-C on the parent: the runs stop (their checkpoints stay), the parent re-raises; the same
     call again finishes them from where they stopped."""
     specs = {"x": {"steps": 100, "sleep_s": 0.1}, "y": {"steps": 100, "sleep_s": 0.1}}  # ~10 s: SIGINT lands mid-run
-    script = (f"import sys; sys.path[:0] = [{str(HERE)!r}, {str(ROOT)!r}]\n"
+    # Python keeps SIGINT ignored when it starts so (any background job of a non-interactive
+    # shell does); the parent here stands for a terminal's foreground job, where Ctrl-C raises.
+    script = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+              f"import sys; sys.path[:0] = [{str(HERE)!r}, {str(ROOT)!r}]\n"
               "from pathlib import Path\nimport test_backends as t\n"
               "from harness.backends import run_jobs\n"
               f"run_jobs(t._sweep(Path({str(tmp_path)!r}), {specs!r}), t.toy_run, workers=2)\n")
