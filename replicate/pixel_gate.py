@@ -29,11 +29,10 @@ from reports import checks as C
 from reports import report as rep
 
 
-def gate_runs(paper: str, out: str, learning: bool = True) -> list[sweep.PlannedRun]:
+def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True) -> list[sweep.PlannedRun]:
     """One planned run per gate seed, under OUT/PAPER/synthetic[-lr0]/ (learning disabled: the
     paper's ``LEARNING_DISABLED`` delta, as the tiers' lr=0 control applies it)."""
-    proto = PAPERS[paper].protocol()
-    g = proto.synthetic_gate
+    paper, g = proto.name, proto.synthetic_gate
     resolved = proto.resolve_gate()
     settings = resolved.as_dict() if learning else lr0_control.disabled_settings(paper, resolved, g.budget)
     ar = int(settings["env"].get("action_repeat", 1))
@@ -50,23 +49,22 @@ def gate_runs(paper: str, out: str, learning: bool = True) -> list[sweep.Planned
     return runs
 
 
-def verdict(paper: str, gate_dir: Path) -> C.CheckResult:
+def verdict(proto: protocols.Protocol, gate_dir: Path) -> C.CheckResult:
     """The gate's verdict on the runs under ``gate_dir``, every asked seed accounted for."""
-    g = PAPERS[paper].protocol().synthetic_gate
-    check = g.check(paper)
-    return rep.evaluate_check(check, rep.collect(gate_dir), {(g.arm, g.task): g.seeds})
+    g = proto.synthetic_gate
+    return rep.evaluate_check(g.check(proto.name), rep.collect(gate_dir), {(g.arm, g.task): g.seeds})
 
 
-def run_gate(paper: str, out: str, workers: int, learning: bool) -> C.CheckResult:
-    runs = gate_runs(paper, out, learning)
-    g = PAPERS[paper].protocol().synthetic_gate
+def run_gate(proto: protocols.Protocol, out: str, workers: int, learning: bool) -> C.CheckResult:
+    runs = gate_runs(proto, out, learning)
+    g = proto.synthetic_gate
     gate_dir = Path(runs[0].spec.run_dir).parents[2]
     rep.record_request(gate_dir, [g.arm], [g.task], g.seeds, g.budget)  # the report counts seeds that never ran
     fn = lr0_control.evaluate_one if not learning and lr0_control._runs_evaluations_only(runs[0].spec) else None
     sweep.run(runs, build_trainer, "local", workers, quiet=True, fn=fn)
     rep.write(gate_dir)  # report.md for readers: the same check, the same seeds
-    res = verdict(paper, gate_dir)
-    row = {"check": g.check(paper).id, "learning": learning,
+    res = verdict(proto, gate_dir)
+    row = {"check": g.check(proto.name).id, "learning": learning,
            "verdict": res.verdict, "reason": res.reason, "value": res.value, "ci95": list(res.ci95),
            "seeds": res.seeds}
     (gate_dir / "gate.json").write_text(json.dumps(row, indent=1) + "\n")
@@ -80,11 +78,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--lr0", action="store_true", help="learning disabled: the gate must not pass")
     a = p.parse_args(argv)
-    gate = PAPERS[a.paper].protocol().synthetic_gate
+    proto = PAPERS[a.paper].protocol()
+    gate = proto.synthetic_gate
     if gate is None:
         print(f"pixel gate: {a.paper} has no [synthetic_gate] in its protocol yet; nothing to run")
         return 0
-    res = run_gate(a.paper, a.out, max(1, a.workers), learning=not a.lr0)
+    res = run_gate(proto, a.out, max(1, a.workers), learning=not a.lr0)
     name = gate.check(a.paper).id + (" at lr=0" if a.lr0 else "")
     print(f"pixel gate {name}: {res.verdict}: {res.reason}")
     ok = (res.verdict == C.REPLICATED) != a.lr0

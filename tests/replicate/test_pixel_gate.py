@@ -51,15 +51,15 @@ def test_the_pixel_papers_ci_cannot_run_in_full_have_measured_gates():
 def test_the_gate_passes_on_learned_seeds_and_fails_on_untrained_or_missing_ones(tmp_path, paper):
     g = PAPERS[paper].protocol().synthetic_gate
     hi, lo = g.threshold + 6, g.threshold - 9
-    learned = pixel_gate.verdict(paper, fake_gate_runs(tmp_path / "a", paper, {s: hi + s % 2 for s in g.seeds}))
+    learned = pixel_gate.verdict(PAPERS[paper].protocol(), fake_gate_runs(tmp_path / "a", paper, {s: hi + s % 2 for s in g.seeds}))
     assert learned.verdict == "replicated", learned.reason
-    untrained = pixel_gate.verdict(paper, fake_gate_runs(tmp_path / "b", paper, {s: lo + s % 2 for s in g.seeds}))
+    untrained = pixel_gate.verdict(PAPERS[paper].protocol(), fake_gate_runs(tmp_path / "b", paper, {s: lo + s % 2 for s in g.seeds}))
     assert untrained.verdict == "not_replicated", untrained.reason
     # a missing seed is a result: never dropped to let the others pass
     finals = {s: hi + s % 2 for s in g.seeds} | {g.seeds[-1]: None}
-    missing = pixel_gate.verdict(paper, fake_gate_runs(tmp_path / "c", paper, finals))
+    missing = pixel_gate.verdict(PAPERS[paper].protocol(), fake_gate_runs(tmp_path / "c", paper, finals))
     assert missing.verdict == "inconclusive" and "missing" in missing.reason
-    failed = pixel_gate.verdict(paper, fake_gate_runs(tmp_path / "d", paper, {s: hi for s in g.seeds}, "failed"))
+    failed = pixel_gate.verdict(PAPERS[paper].protocol(), fake_gate_runs(tmp_path / "d", paper, {s: hi for s in g.seeds}, "failed"))
     assert failed.verdict != "replicated"
 
 
