@@ -32,9 +32,10 @@ from harness.offpolicy import OffPolicyTrainer
 from reports import report as rep
 
 
-def control_runs(paper: str, out: str) -> list[sweep.PlannedRun]:
-    """The ci tier's runs of the arms its required gates read, with learning disabled."""
-    proto, runs = sweep.plan(PAPERS[paper], "ci", out)
+def control_runs(paper: str, out: str, seeds: tuple[int, ...] | None = None) -> list[sweep.PlannedRun]:
+    """The ci tier's runs of the arms its required gates read, with learning disabled (on
+    ``seeds`` instead of the tier's when measuring a gate's calibration seeds)."""
+    proto, runs = sweep.plan(PAPERS[paper], "ci", out, seeds=seeds)
     gated = {a for c in proto.checks if c.required and "ci" in c.tiers for a in (c.arm, c.other_arm) if a}
     planned = []
     for r in runs:
@@ -148,9 +149,9 @@ def _runs_evaluations_only(spec) -> bool:
         trainer.close()
 
 
-def run_control(paper: str, out: str, workers: int = 1) -> Path:
+def run_control(paper: str, out: str, workers: int = 1, seeds: tuple[int, ...] | None = None) -> Path:
     """Run the control's runs (evaluations only where that is exact) and write its report."""
-    runs = control_runs(paper, out)
+    runs = control_runs(paper, out, seeds)
     fast = bool(runs) and _runs_evaluations_only(runs[0].spec)
     sweep.run(runs, build_trainer, "local", workers, quiet=True, fn=evaluate_one if fast else None)
     tier_dir = Path(out) / paper / "ci"
@@ -182,13 +183,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="ci-runs-lr0")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--gates", metavar="DIR", help="check the finished ci tier under DIR instead: its gates must pass")
+    p.add_argument("--seeds", type=protocols.parse_seeds, default=None,
+                   help="other seeds than the tier's (e.g. 0-9), to measure a gate's calibration seeds")
     a = p.parse_args(argv)
     if not has_required_gate(a.paper):
         print(f"lr=0 control: {a.paper}'s ci tier has no required gate yet; nothing to show failing")
         return 0
     if a.gates:
         return gates_pass(Path(a.gates) / a.paper / "ci")
-    tier_dir = run_control(a.paper, a.out, a.workers)
+    tier_dir = run_control(a.paper, a.out, a.workers, a.seeds)
     report = json.loads((tier_dir / "report.json").read_text())
     required = [c for c in report["checks"] if c["required"]]
     passed = [c for c in required if c["verdict"] == "replicated"]

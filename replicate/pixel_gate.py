@@ -29,8 +29,9 @@ from reports import checks as C
 from reports import report as rep
 
 
-def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True) -> list[sweep.PlannedRun]:
-    """One planned run per gate seed, under OUT/PAPER/synthetic[-lr0]/ (learning disabled: the
+def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True,
+              seeds: tuple[int, ...] | None = None) -> list[sweep.PlannedRun]:
+    """One planned run per gate seed (or per one of ``seeds``, to measure calibration seeds), under OUT/PAPER/synthetic[-lr0]/ (learning disabled: the
     paper's ``LEARNING_DISABLED`` delta, as the tiers' lr=0 control applies it)."""
     paper, g = proto.name, proto.synthetic_gate
     resolved = proto.resolve_gate()
@@ -39,7 +40,7 @@ def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True) -> lis
     shash = protocols.settings_hash({"settings": settings, "gate": "synthetic", "learning": learning})
     where = Path(out) / paper / ("synthetic" if learning else "synthetic-lr0")
     runs = []
-    for seed in g.seeds:
+    for seed in g.seeds if seeds is None else seeds:
         spec = RunSpec(paper=paper, tier="ci", arm=g.arm, task=g.task, seed=int(seed), budget=g.budget,
                        settings=settings, settings_hash=shash, protocol_sha=proto.sha256,
                        run_dir=str(where / g.arm / g.task / f"seed_{seed}"), learner=proto.arms[g.arm].learner)
@@ -49,21 +50,23 @@ def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True) -> lis
     return runs
 
 
-def verdict(proto: protocols.Protocol, gate_dir: Path) -> C.CheckResult:
+def verdict(proto: protocols.Protocol, gate_dir: Path, seeds: tuple[int, ...] | None = None) -> C.CheckResult:
     """The gate's verdict on the runs under ``gate_dir``, every asked seed accounted for."""
     g = proto.synthetic_gate
-    return rep.evaluate_check(g.check(proto.name), rep.collect(gate_dir), {(g.arm, g.task): g.seeds})
+    return rep.evaluate_check(g.check(proto.name), rep.collect(gate_dir), {(g.arm, g.task): seeds or g.seeds})
 
 
-def run_gate(proto: protocols.Protocol, out: str, workers: int, learning: bool) -> C.CheckResult:
-    runs = gate_runs(proto, out, learning)
+def run_gate(proto: protocols.Protocol, out: str, workers: int, learning: bool,
+             seeds: tuple[int, ...] | None = None) -> C.CheckResult:
+    runs = gate_runs(proto, out, learning, seeds)
     g = proto.synthetic_gate
+    seeds = seeds or g.seeds
     gate_dir = Path(runs[0].spec.run_dir).parents[2]
-    rep.record_request(gate_dir, [g.arm], [g.task], g.seeds, g.budget)  # the report counts seeds that never ran
+    rep.record_request(gate_dir, [g.arm], [g.task], seeds, g.budget)  # the report counts seeds that never ran
     fn = lr0_control.evaluate_one if not learning and lr0_control._runs_evaluations_only(runs[0].spec) else None
     sweep.run(runs, build_trainer, "local", workers, quiet=True, fn=fn)
     rep.write(gate_dir)  # report.md for readers: the same check, the same seeds
-    res = verdict(proto, gate_dir)
+    res = verdict(proto, gate_dir, seeds)
     row = {"check": g.check(proto.name).id, "learning": learning,
            "verdict": res.verdict, "reason": res.reason, "value": res.value, "ci95": list(res.ci95),
            "seeds": res.seeds}
@@ -77,13 +80,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="ci-runs-gate")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--lr0", action="store_true", help="learning disabled: the gate must not pass")
+    p.add_argument("--seeds", type=protocols.parse_seeds, default=None,
+                   help="other seeds than the gate's (e.g. 0-9), to measure its calibration seeds")
     a = p.parse_args(argv)
     proto = PAPERS[a.paper].protocol()
     gate = proto.synthetic_gate
     if gate is None:
         print(f"pixel gate: {a.paper} has no [synthetic_gate] in its protocol yet; nothing to run")
         return 0
-    res = run_gate(proto, a.out, max(1, a.workers), learning=not a.lr0)
+    res = run_gate(proto, a.out, max(1, a.workers), learning=not a.lr0, seeds=a.seeds)
     name = gate.check(a.paper).id + (" at lr=0" if a.lr0 else "")
     print(f"pixel gate {name}: {res.verdict}: {res.reason}")
     ok = (res.verdict == C.REPLICATED) != a.lr0
