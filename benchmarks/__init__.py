@@ -20,6 +20,7 @@ BENCHMARKS = {
     "lidar_env": "benchmarks.lidar_env",
     "gpu": "benchmarks.gpu",
     "ci-levers": "benchmarks.ci_levers",
+    "gates": "benchmarks.gates",
 }
 
 

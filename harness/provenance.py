@@ -6,6 +6,7 @@ import importlib.metadata as md
 import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 PACKAGES = ("replicate-rl", "torch", "numpy", "scipy", "mujoco", "dm-control", "gymnasium", "rerun-sdk")
@@ -46,8 +47,19 @@ def machine() -> dict[str, str | int]:
                 break
     except OSError:
         pass
-    return {"host": platform.node(), "platform": platform.platform(), "cpu": cpu,
-            "cores": os.cpu_count() or 0}
+    out = {"host": platform.node(), "platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count() or 0}
+    if "torch" in sys.modules:  # the kernels that ran: one numerical stream per ISA (issue 32)
+        out["cpu_capability"] = cpu_capability()
+    return out
+
+
+def cpu_capability() -> str:
+    """The ISA torch's CPU kernels run (``ATEN_CPU_CAPABILITY`` may cap it, and
+    ``ONEDNN_MAX_CPU_ISA`` oneDNN's), e.g. ``AVX512`` or ``AVX2``, with any cap set."""
+    import torch
+
+    caps = [f"{k}={os.environ[k]}" for k in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA") if os.environ.get(k)]
+    return torch.backends.cpu.get_cpu_capability() + (f" ({', '.join(caps)})" if caps else "")
 
 
 def device_name(device: str) -> str:

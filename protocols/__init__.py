@@ -101,6 +101,20 @@ class Expected:
 
 
 @dataclass(frozen=True)
+class Stream:
+    """One numerical stream's measured seeds of a per-commit gate: a CPU and the kernels it ran
+    (``torch.backends.cpu.get_cpu_capability()``), learned and with learning disabled. A gate's
+    power is computed on each stream and on all of them pooled (reports.calibration), since any
+    change to the agent's arithmetic moves the stream as a new CPU does."""
+
+    name: str
+    isa: str
+    learned: tuple[float, ...]
+    lr0: tuple[float, ...]
+    source: str
+
+
+@dataclass(frozen=True)
 class Check:
     id: str
     kind: str
@@ -122,6 +136,8 @@ class Check:
     other_arm: str | None = None
     """For ordering/ratio checks: the arm compared against."""
     note: str = ""
+    calibration: tuple[Stream, ...] = ()
+    """A per-commit gate's measured seeds, stream by stream (``[[checks.calibration]]``)."""
 
 
 @dataclass(frozen=True)
@@ -141,13 +157,15 @@ class SyntheticGate:
     """Applied after the ci tier's settings: the gate's own, each a departure from the ci tier."""
     expected: Expected
     min_seeds: int = 2
+    calibration: tuple[Stream, ...] = ()
+    """Measured seeds, stream by stream (``[[synthetic_gate.calibration]]``)."""
 
     def check(self, paper: str) -> Check:
         """The gate as the report's at-least check: the same rule, intervals and seed accounting."""
         return Check(id=f"{paper}/ci/{self.task}/learns@{self.budget}", kind="at_least", arm=self.arm,
                      task=self.task, metric=f"return@{self.budget}", budget=self.budget, expected=self.expected,
                      band=None, statistic="mean", min_seeds=self.min_seeds, required=True, tiers=("ci",),
-                     threshold=self.threshold)
+                     threshold=self.threshold, calibration=self.calibration)
 
 
 @dataclass(frozen=True)
@@ -383,7 +401,8 @@ def _synthetic_gate(gr: _Reader, arms: dict[str, Arm], tiers: dict[str, Tier]) -
         gr.fail("seeds", f"{len(seeds)} seed(s), fewer than min_seeds = {min_seeds}")
     return SyntheticGate(arm=arm, task=task, seeds=seeds, budget=budget,
                          threshold=float(gr.get("threshold", (int, float))), delta=gr.delta(),
-                         expected=_expected(gr.sub("expected")), min_seeds=min_seeds)
+                         expected=_expected(gr.sub("expected")), min_seeds=min_seeds,
+                         calibration=_calibration(gr))
 
 
 def _substitutions(paper: "_Reader", tasks: dict) -> list[tuple[str, tuple[str, ...] | None]]:
@@ -530,8 +549,29 @@ def _check(cr: _Reader, tasks: dict[str, Task], arms: dict[str, Arm], seen: set[
         id=cid, kind=kind, arm=arm, task=task, metric=metric, budget=budget, statistic=stat,
         expected=expected, band=band, min_seeds=cr.get("min_seeds", int, 3), required=cr.get("required", bool, True),
         tiers=ctiers, threshold=None if threshold is None else float(threshold), threshold_column=column,
-        other_arm=other, note=cr.get("note", str, ""),
+        other_arm=other, note=cr.get("note", str, ""), calibration=_calibration(cr),
     )
+
+
+def _calibration(r: _Reader) -> tuple[Stream, ...]:
+    """``[[...calibration]]``: one table per stream, each with its learned and lr=0 seeds."""
+    streams = []
+    for i, t in enumerate(r.get("calibration", list, [])):
+        sr = _Reader(r.file, t, r._key(f"calibration[{i}]"))
+        vals = {}
+        for k in ("learned", "lr0"):
+            v = sr.get(k, list)
+            if len(v) < 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                     for x in v):
+                sr.fail(k, f"expected at least 2 finite numbers, got {v!r}")
+            vals[k] = tuple(float(x) for x in v)
+        source = sr.get("source", str)
+        if not source.strip():
+            sr.fail("source", "every measured seed needs a source")
+        streams.append(Stream(sr.get("stream", str), sr.get("isa", str), vals["learned"], vals["lr0"], source))
+    if len({s.name for s in streams}) != len(streams):
+        r.fail("calibration", "two streams of one name")
+    return tuple(streams)
 
 
 def _expected(er: _Reader) -> Expected:

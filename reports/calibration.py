@@ -203,6 +203,9 @@ def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: floa
         return None
     ref = I.Reference(e.value, e.spread, e.seeds, e.per_seed, e.per_seed_censored)
     sd = spread if spread is not None else e.spread
+    if check.kind == "at_least" and check.calibration:
+        # a calibrated per-commit gate: the worst of its streams and their pool
+        return min(r["power"] for r in gate_streams(check, n))
     if check.kind == "at_least" and len(e.per_seed) >= 2:
         # a ci gate's measured seeds: too few to resample, so a normal with their mean and sd
         return _gate_power(check, float(np.mean(e.per_seed)), float(np.std(e.per_seed, ddof=1)), n, reps, rng)
@@ -248,3 +251,85 @@ def seeds_for_power(check, target: float, reps: int, rng: np.random.Generator, s
         else:
             lo = mid + 1
     return lo
+
+
+# ----------------------------------------------------------------------------- per-commit gates
+
+GATE_POWER_GOAL = 0.99
+"""A per-commit gate passes a correct implementation at least this often, on every stream."""
+GATE_FALSE_PASS_GOAL = 0.01
+"""... and passes with learning disabled at most this often."""
+
+
+def at_least_pass_probability(mean: float, sd: float, n: int, threshold: float,
+                              confidence: float = I.CONFIDENCE) -> float:
+    """P(an at-least gate on n normal seeds reads replicated), exactly: the gate's Student-t
+    interval lies at or above the threshold when the one-sample t statistic against it reaches
+    the two-sided quantile, and that statistic is noncentral t (df n - 1, noncentrality
+    (mean - threshold) sqrt(n) / sd). A deterministic stream (sd 0) passes or fails outright."""
+    import scipy.stats
+
+    if n < 2:
+        return 0.0
+    if sd <= 0.0:
+        return float(mean >= threshold)
+    crit = float(scipy.stats.t.ppf(1.0 - (1.0 - confidence) / 2.0, n - 1))
+    return float(scipy.stats.nct.sf(crit, n - 1, (mean - threshold) * math.sqrt(n) / sd))
+
+
+def gate_streams(check, n: int) -> list[dict]:
+    """A calibrated gate at n seeds, stream by stream and pooled over its streams: power (a normal
+    with the learned seeds' mean and sd) and false pass (the same, on the lr=0 seeds). Pooling
+    adds the streams' spread between them, as a new stream (a CPU, or any change to the agent's
+    arithmetic) would draw from it."""
+    thr = check.threshold if check.threshold is not None else check.expected.value
+    groups = [(s.name, s.isa, s.learned, s.lr0) for s in check.calibration]
+    if len(groups) > 1:
+        groups.append(("pooled", "+".join(s.isa for s in check.calibration),
+                       tuple(x for s in check.calibration for x in s.learned),
+                       tuple(x for s in check.calibration for x in s.lr0)))
+    rows = []
+    for name, isa, learned, lr0 in groups:
+        a, b = np.asarray(learned), np.asarray(lr0)
+        rows.append({"stream": name, "isa": isa, "learned": len(a), "lr0": len(b),
+                     "mean": float(a.mean()), "sd": float(a.std(ddof=1)), "min": float(a.min()),
+                     "lr0_mean": float(b.mean()), "lr0_max": float(b.max()),
+                     "power": at_least_pass_probability(float(a.mean()), float(a.std(ddof=1)), n, thr),
+                     "false_pass": at_least_pass_probability(float(b.mean()), float(b.std(ddof=1)), n, thr)})
+    return rows
+
+
+def gate_seeds_needed(check, goal: float = GATE_POWER_GOAL, max_seeds: int = 40) -> int | None:
+    """The fewest seeds at which every stream and the pool reach ``goal`` (None: not by max_seeds,
+    or no stream measured)."""
+    if not check.calibration:
+        return None
+    for n in range(2, max_seeds + 1):
+        if all(r["power"] >= goal for r in gate_streams(check, n)):
+            return n
+    return None
+
+
+GATE_MIN_SEEDS = 10
+GATE_MIN_STREAMS = 2
+
+
+def gate_shortfalls(check, n: int) -> list[str]:
+    """What keeps a per-commit gate at n seeds from its goals: too few streams or seeds measured,
+    power below GATE_POWER_GOAL or false pass above GATE_FALSE_PASS_GOAL on a stream or the pool."""
+    streams = check.calibration
+    out = []
+    if len({s.isa for s in streams}) < GATE_MIN_STREAMS:
+        out.append(f"measured on {len({s.isa for s in streams})} ISA stream(s), needs {GATE_MIN_STREAMS}")
+    for s in streams:
+        if min(len(s.learned), len(s.lr0)) < GATE_MIN_SEEDS:
+            out.append(f"stream {s.name}: {len(s.learned)} learned and {len(s.lr0)} lr=0 seeds, "
+                       f"needs {GATE_MIN_SEEDS} of each")
+    if not streams:
+        return out
+    for r in gate_streams(check, n):
+        if r["power"] < GATE_POWER_GOAL:
+            out.append(f"stream {r['stream']}: power {r['power']:.4f} at {n} seeds < {GATE_POWER_GOAL}")
+        if r["false_pass"] > GATE_FALSE_PASS_GOAL:
+            out.append(f"stream {r['stream']}: false pass {r['false_pass']:.4f} at {n} seeds > {GATE_FALSE_PASS_GOAL}")
+    return out
