@@ -51,9 +51,7 @@ def cmd_report(argv: list[str]) -> int:
         mix = versions.warning(report.get("version_mix", {}))
         if mix:
             print(f"replicate: warning: {d}: {mix}", file=sys.stderr)
-        s = report["summary"]
-        print(f"{report['paper']}/{report['tier']}: {s['replicated']} replicated, {s['not_replicated']} not "
-              f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks; {d / 'report.md'}")
+        print(rep.summary_line(report, str(d / "report.md")))
         if rep.failed(report):
             code = EXIT_FAILED
     if a.against:

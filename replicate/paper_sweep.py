@@ -130,9 +130,7 @@ def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, o
     report = guard.write_report(tier_dir)
     if report is None:
         return EXIT_FAILED
-    s = report["summary"]
-    print(f"{paper}/{a.tier}: {s['replicated']} replicated, {s['not_replicated']} not replicated, "
-          f"{s['inconclusive']} inconclusive of {s['checks']} checks; report: {tier_dir / 'report.md'}")
+    print(rep.summary_line(report, f"report: {tier_dir / 'report.md'}"))
     if rep.failed(report):
         code = EXIT_FAILED
     return code

@@ -1,9 +1,10 @@
 """report.md and report.html from one document: the report's sections as blocks (paragraphs,
 lists, tables, charts), rendered to markdown or to one self-contained HTML page.
 
-Order (top down, as a reader wants it): the verdict count, one table of every check, per task its
-chart and details, the across-task figures, the substitutions that concern this sweep, cost,
-provenance, and how to read it. The first line of report.md is a contract (DESIGN.md): scripts
+Order (top down, as a reader wants it): the suite verdicts (where the paper's seeds are
+published), the verdict count, one table of every check, per task its chart and details, the
+across-task figures, the substitutions that concern this sweep, cost, provenance, and how to read
+it. The first line of report.md is a contract (DESIGN.md): scripts
 read ``# PAPER / TIER: N replicated / M checks``.
 """
 
@@ -72,6 +73,53 @@ def verdict_count(report: dict) -> Section:
     if mixed:
         blocks.append(f"**warning**: {mixed}.")
     return Section("", blocks, level=0)
+
+
+SUITE_HEADER = ["arm", "budget", "verdict", "mean P(ours > paper), 90%", "judged against", "tasks", "guards", "reason"]
+SUITE_TASK_HEADER = ["task", "seeds", "ours", "paper", "ours - paper [90%]", "P(ours > paper)", "Holm p", "says",
+                     "detectable at 80%"]
+
+
+def _guards_cell(row: dict) -> str:
+    g = row.get("guards") or {}
+    if not g:
+        return "not computed"
+    c, t = g["consistency"], g["per_task"]
+    return (f"consistency {fmt(c['statistic'], 3)} vs {fmt(c['critical'], 3)}{' **fires**' if c['fires'] else ''}; "
+            f"per task {'**fires**: ' + ', '.join(t['tasks']) if t['fires'] else 'none differs'}")
+
+
+def suite_sections(report: dict) -> list[Section]:
+    """The suite verdicts first: per arm and budget over the tier's tasks, then per task what
+    each can say (differs, equivalent within the band, or consistent with the smallest
+    difference these seeds detect)."""
+    rows = report.get("suite") or []
+    if not rows:
+        return []
+    table = []
+    for r in rows:
+        est = ("none (no task has its seeds)" if r["estimate"] is None else
+               f"{r['estimate']:.3f} [{r['interval'][0]:.3f}, {r['interval'][1]:.3f}]")
+        table.append([r["arm"], r["budget"], f"**{r['verdict']}**", est,
+                      f"inside [{r['margin'][0]:g}, {r['margin'][1]:g}], no guard firing", str(len(r["tasks"])),
+                      _guards_cell(r), r["reason"]])
+    blocks = [f"Suite rule: {report.get('suite_rule', '')}.", Table(SUITE_HEADER, table, cls="suite")]
+    out = [Section("Suite verdicts", blocks, id="suite")]
+    for r in rows:
+        per = []
+        for t in r["tasks"]:
+            if t.get("p_beats") is None:
+                ours = "none" if t["ours_mean"] is None else fmt(t["ours_mean"])
+                per.append([t["task"], f"{t['seeds']} of {t['asked']}", ours, fmt(t["paper_mean"]),
+                            "", "", "", f"inconclusive: {t['reason']}", ""])
+                continue
+            says = t["verdict"] if t["verdict"] != "differs" else "**differs**"
+            per.append([t["task"], f"{t['seeds']} of {t['asked']}", fmt(t["ours_mean"]), fmt(t["paper_mean"]),
+                        f"{fmt(t['difference'])} [{fmt(t['ci90'][0])}, {fmt(t['ci90'][1])}]", f"{t['p_beats']:.2f}",
+                        fmt(t["p_holm"], 3), says, fmt(t["detectable_80"])])
+        out.append(Section(f"{r['arm']} @{r['budget']}: per task", [Table(SUITE_TASK_HEADER, per)], level=3,
+                           id=f"suite-{r['arm']}-{r['budget']}"))
+    return out
 
 
 def variants_section(report: dict) -> list[Section]:
@@ -228,6 +276,13 @@ def _machine(m) -> str:
 
 
 HOW_TO_READ = [
+    "*Suite verdicts* (first, where the paper publishes per-seed values): per arm and budget over the tier's tasks, "
+    "the mean over tasks of P(one of our seeds beats one of the paper's); replicated when its 90% interval lies "
+    "inside 0.5 +- 0.15 and neither guard fires (the tasks' differences no larger than the paper's own seeds "
+    "make; no task differing by Welch-Hsu with Holm), not replicated when it lies outside or a guard fires. Per "
+    "task: *differs*, *equivalent within the band* (two one-sided tests), or *consistent: no difference shown*, "
+    "with the smallest difference these seeds would detect at 80% power. The per-check verdicts below stay as "
+    "they were, each on its own.",
     "*replicated*: the whole 95% interval lies inside the tolerance band (at or above an at-least threshold). "
     "Where the paper's seeds are published, the interval is for ours minus the paper's and the band becomes a "
     "margin around 0, so the paper's own uncertainty counts.",
@@ -249,7 +304,7 @@ HOW_TO_READ = [
 
 
 def sections(report: dict, charts: dict[str, str]) -> list[Section]:
-    return [verdict_count(report), checks_table(report), *task_sections(report, charts),
+    return [*suite_sections(report), verdict_count(report), checks_table(report), *task_sections(report, charts),
             aggregate_section(report, charts), *variants_section(report), substitutions_section(report),
             cost_section(report),
             provenance_section(report), Section("How to read this report", [HOW_TO_READ], id="how")]

@@ -21,7 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
-from reports import figures, records, render, stats, variants, versions
+from reports import figures, records, render, stats, suite, variants, versions
 from reports.rrd import write_rrd
 
 
@@ -211,19 +211,39 @@ def _read_arm(runs: list[Run], arm: str, task: str, asked: tuple[int, ...], need
     return values, C.SeedAccount(tuple(asked), tuple(diverged), tuple(failed), tuple(missing), tuple(unfinished))
 
 
+def _value_reader(check: protocols.Check, eval_every: int) -> Callable[[Run, bool], float | None]:
+    """How a value, at_least or ordering check reads one run: at its frames, or a diverged run's
+    value carried from its last finite evaluation."""
+    start, frames = _metric_span(check)
+    col = _metric_column(check)
+
+    def read(r: Run, diverged: bool):
+        return _carried(r, frames, col, start) if diverged else _value_at(r, frames, eval_every, col, start)
+
+    return read
+
+
+def _eval_every(rs: list[Run]) -> int:
+    return RunSettings.of(rs[0].manifest["settings"]).eval_every_frames if rs else RunSettings.eval_every_frames
+
+
+def value_samples(check: protocols.Check, runs: list[Run], asked: dict[tuple[str, str], tuple[int, ...]]
+                  ) -> tuple[list, C.SeedAccount]:
+    """The values a value check reads, and its seed account: the suite verdict reads the same."""
+    rs = [r for r in runs if r.arm == check.arm and r.task == check.task]
+    read = _value_reader(check, _eval_every(rs))
+    return _read_arm(runs, check.arm, check.task, asked.get((check.arm, check.task), ()), _metric_span(check)[1], read)
+
+
 def evaluate_check(check: protocols.Check, runs: list[Run], asked: dict[tuple[str, str], tuple[int, ...]],
                    seed: int = 0) -> C.CheckResult:
     rs = [r for r in runs if r.arm == check.arm and r.task == check.task]
-    eval_every = RunSettings.of(rs[0].manifest["settings"]).eval_every_frames if rs else RunSettings.eval_every_frames
-    start, frames = _metric_span(check)
+    eval_every = _eval_every(rs)
+    frames = _metric_span(check)[1]
     seeds_a = asked.get((check.arm, check.task), ())
     seeds_b = asked.get((check.other_arm, check.task), ()) if check.other_arm else ()
     if check.kind in ("value", "at_least", "ordering") or (check.kind == "ratio" and check.threshold is None):
-        col = _metric_column(check)
-
-        def read(r: Run, diverged: bool):
-            return _carried(r, frames, col, start) if diverged else _value_at(r, frames, eval_every, col, start)
-
+        read = _value_reader(check, eval_every)
         a, acc_a = _read_arm(runs, check.arm, check.task, seeds_a, frames, read)
         if check.kind == "value":
             return C.value_check(a, reference(check.expected), check.band, check.statistic, check.min_seeds, acc_a)
@@ -335,6 +355,7 @@ def build(tier_dir: Path) -> dict:
                for s in seeds if (arm, task, s) not in present]
     manifest0 = runs[0].manifest
     agg = aggregate(runs, rows)
+    suite_rows = suites(proto, tier, runs, asked, sweep_budget)
     return {
         "paper": paper, "tier": tier, "title": proto.title, "citation": proto.citation,
         "generated": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": provenance.git_commit(),
@@ -354,11 +375,67 @@ def build(tier_dir: Path) -> dict:
         "costs": _costs(runs),
         "aggregate": agg,
         "aggregate_note": "" if agg else AGGREGATE_NONE,
+        "suite": suite_rows,
+        "suite_rule": SUITE_RULE if suite_rows else "",
         "summary": _summary(rows),
         "checks": rows,
         "version_mix": versions.mixed(runs),
         "variants": variants.compare(runs, proto),
     }
+
+
+SUITE_RULE = (f"per task P(our seed beats the paper's), ties 1/2, averaged over the tasks with a Hanley-McNeil "
+              f"standard error; replicated when its {suite.CONFIDENCE:.0%} interval lies inside 0.5 +- {suite.MARGIN:g} "
+              f"and neither guard fires (consistency of the tasks' differences against redraws of the paper's "
+              f"seeds, and per-task Welch-Hsu with Holm, each at {suite.GUARD_ALPHA:.1%}); not replicated when it "
+              "lies wholly outside or a guard fires; inconclusive otherwise, or when a task's seeds cannot all be "
+              "read (docs/DESIGN.md, Suite verdicts)")
+
+
+def suite_checks(proto: protocols.Protocol, tier: str) -> dict[tuple[str, str], list[protocols.Check]]:
+    """(arm, budget label) -> the tier's value checks whose expected has the paper's per-seed
+    values, one per task: the checks a suite verdict reads. The label is the check id's metric
+    part after '@' ('100k', 'final'), so each task's final budget forms one suite."""
+    t = proto.tiers.get(tier)
+    groups: dict[tuple[str, str], list[protocols.Check]] = defaultdict(list)
+    if t is None:
+        return {}
+    for c in proto.checks:
+        if (c.kind == "value" and len(c.expected.per_seed) >= 2 and tier in c.tiers and c.arm in t.arms
+                and c.task in t.tasks and c.band):
+            groups[(c.arm, c.id.rsplit("@", 1)[-1])].append(c)
+    return dict(groups)
+
+
+def suites(proto: protocols.Protocol, tier: str, runs: list[Run], asked: dict[tuple[str, str], tuple[int, ...]],
+           sweep_budget: int) -> list[dict]:
+    """report.json's ``suite``: one row per arm and budget the sweep reached on some task. A task
+    without a run, or short of the budget, is read as such and makes the row inconclusive."""
+    out = []
+    for (arm, label), checks in suite_checks(proto, tier).items():
+        if all(c.budget > sweep_budget for c in checks):
+            continue
+        tasks = []
+        for c in checks:
+            paper = np.asarray(c.expected.per_seed, dtype=float)
+            if (c.arm, c.task) not in asked:
+                tasks.append(suite.TaskData(c.task, c.id, np.array([]), paper, c.band, None, c.budget))
+                continue
+            values, account = value_samples(c, runs, asked)
+            tasks.append(suite.TaskData(c.task, c.id, np.asarray(values, dtype=float), paper, c.band, account,
+                                        c.budget))
+        out.append(suite.verdict(arm, label, tasks))
+    return out
+
+
+def summary_line(report: dict, where: str) -> str:
+    """The command's last line: the checks' count, then each suite verdict."""
+    s = report["summary"]
+    text = (f"{report['paper']}/{report['tier']}: {s['replicated']} replicated, {s['not_replicated']} not "
+            f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks")
+    if report.get("suite"):
+        text += "; suite: " + "; ".join(suite.line(r) for r in report["suite"])
+    return f"{text}; {where}"
 
 
 VERDICT_RULE = ("equivalence: replicated only when the whole 95% interval lies inside the band (at or above an "

@@ -27,10 +27,14 @@ def test_report_md_reads_top_down(tmp_path):
     lines = md.splitlines()
     s = report["summary"]
     assert lines[0] == f"# drqv2 / nightly: {s['replicated']} replicated / {s['checks']} checks"  # the contract's line
-    assert lines[2].startswith(f"**{s['replicated']} replicated, {s['not_replicated']} not replicated, "
-                               f"{s['inconclusive']} inconclusive**")
+    # the suite verdicts first (issue 27), then the checks' verdict count
+    assert lines[2] == "## Suite verdicts"
+    count = next(i for i, ln in enumerate(lines) if ln.startswith("**") and " replicated, " in ln)
+    assert lines[count].startswith(f"**{s['replicated']} replicated, {s['not_replicated']} not replicated, "
+                                   f"{s['inconclusive']} inconclusive**")
+    assert count < lines.index("## Checks")
     heads = [ln for ln in lines if ln.startswith("## ")]
-    assert heads == ["## Checks", "## Per task", "## Across tasks", "## Substitutions and deviations that concern this sweep",
+    assert heads == ["## Suite verdicts", "## Checks", "## Per task", "## Across tasks", "## Substitutions and deviations that concern this sweep",
                      "## Cost", "## Provenance", "## How to read this report"]
     # one table of every check, before any chart
     header = "| check | judged against | observed | seeds | verdict |"
