@@ -3,20 +3,29 @@
 Simulated sweeps (normal and skewed seeds, censoring, divergence; 2, 3, 5 and 10 seeds), each
 judged by the real rules of reports.checks, with the rules the report used before beside them
 for comparison. Seeds are in units of their sd, bands +-1 sd (the project's bands are about one
-seed sd wide on each side). Fixed random seed: the same figures every run. Goals: coverage >= 93%,
-false replicated <= 5% a quarter band outside, false not replicated <= 5% at the paper's value,
-false ordering <= 5%, false regression <= 5% a night, power >= 80% where the tier's budget allows.
+seed sd wide on each side). Then the suite verdict (reports.suite) on the shipped per-seed data
+of DrQ-v2 and DrQ, "ours" resampled from the paper's seeds or both sides drawn from a per-task
+normal, at 3, 5 and 10 seeds: correct, and wrong in five stated ways. Fixed random seeds: the
+same figures every run. Goals: coverage >= 93%, false replicated <= 5% a quarter band outside,
+false not replicated <= 5% at the paper's value, false ordering <= 5%, false regression <= 5% a
+night, power >= 80% where the tier's budget allows; the suite: replicated >= 95% when correct at
+the paper's seeds (>= 80% at 5), <= 5% when wrong.
 """
 
 from __future__ import annotations
 
 import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
+import protocols
 from reports import calibration as K
 from reports import checks as C
 from reports import stats
+from reports import suite as S
 
 REPS = 2000
 """Simulated experiments per interval figure (binomial noise about +-1% at 95%)."""
@@ -157,9 +166,163 @@ def run(papers) -> dict:
              "false regression a night", K.false_regression_rate(tasks, n, CHECK_REPS, rng, holm=False), "<= 0.05")
         _row(rows, "regression: bootstrap intervals apart (before)", f"{tasks} rows, no true change", n,
              "false regression a night", _old_regression(rng, tasks, n, CHECK_REPS // 4), "<= 0.05")
+    tier_power = _tier_power(rng, papers)
+    t1 = time.time()
+    suite = suite_table()  # its own fixed seed, so the rows above keep their random stream
     return {"benchmark": "verdicts", "seed": 20261216, "reps": {"interval": REPS, "verdict": CHECK_REPS,
-            "power": POWER_REPS}, "rows": rows, "tier_power": _tier_power(rng, papers),
-            "seconds": round(time.time() - t0, 1)}
+            "power": POWER_REPS, "suite": SUITE_REPS}, "rows": rows, "tier_power": tier_power,
+            "suite": suite, "suite_seconds": round(time.time() - t1, 1), "seconds": round(time.time() - t0, 1)}
+
+
+# ----------------------------------------------------------------------------- the suite verdict
+
+SUITE_SEEDS = (3, 5, 10)
+SUITE_REPS = 400
+"""Simulated sweeps per suite figure (binomial noise about +-1.1% at 95%, +-2.5% at 50%)."""
+SUITE_NULL_REDRAWS = 1000
+"""The consistency guard's redraws in the simulations with a fresh paper each sweep (the report: 4000)."""
+TOP = 3
+"""The tasks with the highest paper means that a broken suite leaves untrained."""
+
+
+@dataclass(frozen=True)
+class SuiteSet:
+    """One paper's per-seed values at one budget: the paper's seeds per task, the band, the untrained returns."""
+
+    name: str
+    tasks: tuple[str, ...]
+    paper: tuple[np.ndarray, ...]
+    bands: tuple[tuple[float, float], ...]
+    untrained: tuple[np.ndarray, ...]
+
+
+def suite_sets() -> list[SuiteSet]:
+    """DrQ-v2's 24 tasks at 100k, 500k and each task's final frame (the protocol's per-seed checks),
+    DrQ's PlaNet (6 tasks) and Dreamer (15) sets at 100k and 500k (the official curves, band
+    mean +- max(sd, 25) as DrQ's protocol states it). Untrained: each seed's evaluation at 0 frames."""
+    from protocols import derive
+    from reports import report as R
+
+    proto = protocols.load_paper("drqv2")
+    out = []
+    for (arm, label), checks in R.suite_checks(proto, "paper").items():
+        if label not in ("100k", "500k", "final"):
+            continue
+        untrained = [np.array([c_[0][1] for c_ in derive.read_drqv2(c.task).values()]) for c in checks]
+        out.append(SuiteSet(f"drqv2 @{label}", tuple(c.task for c in checks),
+                            tuple(np.asarray(c.expected.per_seed, float) for c in checks),
+                            tuple(c.band for c in checks), tuple(untrained)))
+    for bench in ("planet", "dreamer"):
+        tasks = sorted(_drq_tasks(bench))
+        curves = {t: derive.read_drq(t, bench) for t in tasks}
+        for frames, label in ((100_000, "100k"), (500_000, "500k")):
+            paper = [np.array([derive.nearest(c, frames)[1] for c in curves[t].values()]) for t in tasks]
+            bands = [(float(y.mean() - max(y.std(), 25.0)), float(y.mean() + max(y.std(), 25.0))) for y in paper]
+            untrained = [np.array([c[0][1] for c in curves[t].values()]) for t in tasks]
+            out.append(SuiteSet(f"drq {bench} @{label}", tuple(tasks), tuple(paper), tuple(bands), tuple(untrained)))
+    return out
+
+
+def _drq_tasks(bench: str) -> set[str]:
+    import csv
+
+    from protocols import derive
+
+    with (derive.CURVES / "drq" / f"dmc_{bench}_bench.csv").open() as f:
+        return {row["env"] for row in csv.DictReader(f)}
+
+
+def _scenarios(s: SuiteSet) -> dict[str, Callable]:
+    """name -> f(ours drawn as correct, task index, rng) -> ours as the scenario has them."""
+    sd = [float(np.std(y, ddof=1)) for y in s.paper]
+    top = set(np.argsort([-float(y.mean()) for y in s.paper])[:TOP].tolist())
+    return {
+        "correct": lambda x, i, rng: x,
+        "every task 1 paper-sd worse": lambda x, i, rng: x - sd[i],
+        "every task 20% worse": lambda x, i, rng: 0.8 * x,
+        f"{TOP} top tasks untrained": lambda x, i, rng: (s.untrained[i][rng.integers(0, s.untrained[i].size, x.size)]
+                                                        if i in top else x),
+        f"{TOP} top tasks 1 paper-sd worse": lambda x, i, rng: x - sd[i] if i in top else x,
+        "half the tasks 1 sd better, half 1 sd worse": lambda x, i, rng: x + (sd[i] if i % 2 else -sd[i]),
+    }
+
+
+def suite_rates(s: SuiteSet, n: int, model: str, reps: int, rng: np.random.Generator) -> dict:
+    """P(each verdict) per scenario for ``n`` of our seeds a task. ``model`` 'resampled': the
+    paper's seeds as published, ours resampled from them; 'normal': both sides drawn from a normal
+    per task with the paper's mean and sd, a fresh paper each sweep, so its sampling error counts.
+    Beside each, the rule without guards (reports.suite.decide(guards=False))."""
+    scen = _scenarios(s)
+    counts = {k: {"replicated": 0, "not_replicated": 0, "inconclusive": 0, "replicated_no_guards": 0,
+                  "replicated_per_task_guard_only": 0} for k in scen}
+    mu = [float(y.mean()) for y in s.paper]
+    sd = [float(np.std(y, ddof=1)) for y in s.paper]
+    fixed_null = None
+    if model == "resampled":
+        fixed_null = S.consistency_null(list(s.paper), [n] * len(s.paper), S.floors(list(s.bands)),
+                                        np.random.default_rng(0), S.REDRAWS)
+    for _ in range(reps):
+        if model == "resampled":
+            paper = list(s.paper)
+            base = [y[rng.integers(0, y.size, n)] for y in paper]
+            null = fixed_null
+        else:
+            paper = [rng.normal(m_, s_, y.size) for m_, s_, y in zip(mu, sd, s.paper)]
+            base = [rng.normal(m_, s_, n) for m_, s_ in zip(mu, sd)]
+            null = S.consistency_null(paper, [n] * len(paper), S.floors(list(s.bands)), rng, SUITE_NULL_REDRAWS)
+        for name, f in scen.items():
+            ours = [np.asarray(f(x, i, rng), float) for i, x in enumerate(base)]
+            nums = S.numbers(ours, paper, list(s.bands), rng, q_null=null)
+            counts[name][S.decide(nums)] += 1
+            counts[name]["replicated_no_guards"] += S.decide(nums, guards=False) == C.REPLICATED
+            counts[name]["replicated_per_task_guard_only"] += S.decide(nums, guards=("per_task",)) == C.REPLICATED
+    return {k: {v: c / reps for v, c in d.items()} for k, d in counts.items()}
+
+
+SUITE_GOALS = {"correct": ">= 0.95 at 10 seeds, >= 0.80 at 5", "every task 1 paper-sd worse": "<= 0.05",
+               "every task 20% worse": "<= 0.05", f"{TOP} top tasks untrained": "<= 0.05",
+               f"{TOP} top tasks 1 paper-sd worse": "(reported)",
+               "half the tasks 1 sd better, half 1 sd worse": "<= 0.05"}
+
+
+def suite_table(reps: int = SUITE_REPS, seed: int = 20261218, sets: list[SuiteSet] | None = None) -> list[dict]:
+    """Rows: set, model, scenario, seeds, P(replicated), P(not replicated), P(replicated) without guards."""
+    rows = []
+    for s in sets if sets is not None else suite_sets():
+        rng = np.random.default_rng([seed, zlib.crc32(s.name.encode())])  # each set its own stream
+        for model in ("resampled", "normal"):
+            for n in SUITE_SEEDS:
+                for name, r in suite_rates(s, n, model, reps, rng).items():
+                    rows.append({"set": s.name, "tasks": len(s.tasks), "model": model, "scenario": name, "seeds": n,
+                                 "replicated": round(r["replicated"], 3), "not_replicated": round(r["not_replicated"], 3),
+                                 "replicated_no_guards": round(r["replicated_no_guards"], 3),
+                                 "replicated_per_task_guard_only": round(r["replicated_per_task_guard_only"], 3),
+                                 "goal": SUITE_GOALS[name]})
+    return rows
+
+
+def suite_markdown(rows: list[dict]) -> str:
+    """The README's suite table: one line per scenario and set; each cell P at 3 / 5 / 10 seeds,
+    ours resampled from the paper's seeds, then both sides from a per-task normal (its false
+    alarms, and the rule without its guards, or without the consistency guard, beside it)."""
+    cells: dict = {}
+    for r in rows:
+        cells.setdefault((r["scenario"], r["set"], r["tasks"], r["goal"]), {})[(r["model"], r["seeds"])] = r
+
+    def col(c, model, key):
+        return " / ".join(f"{c[(model, n)][key]:.2f}" if (model, n) in c else "" for n in SUITE_SEEDS)
+
+    seeds = " / ".join(map(str, SUITE_SEEDS))
+    lines = [f"| scenario | set (tasks) | P(replicated), ours resampled: {seeds} seeds | P(replicated), both normal | "
+             "P(not replicated), both normal | without guards: P(replicated), both normal | "
+             "without the consistency guard | goal (P(replicated)) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (scen, name, tasks, goal), c in cells.items():
+        lines.append(f"| {scen} | {name} ({tasks}) | {col(c, 'resampled', 'replicated')} | "
+                     f"{col(c, 'normal', 'replicated')} | {col(c, 'normal', 'not_replicated')} | "
+                     f"{col(c, 'normal', 'replicated_no_guards')} | "
+                     f"{col(c, 'normal', 'replicated_per_task_guard_only')} | {goal} |")
+    return "\n".join(lines)
 
 
 def markdown(result: dict) -> str:
@@ -186,6 +349,8 @@ def markdown(result: dict) -> str:
                          f"{t['median_power']:.2f} | {t['min_power']:.2f} | {t['at_least_80']} |")
         else:
             lines.append(f"| {t['paper']} | {t['tier']} | {t['seeds']} | {t['checks']} | 0 | | | |")
+    if result.get("suite"):
+        lines += ["", suite_markdown(result["suite"])]
     return "\n".join(lines)
 
 
@@ -193,4 +358,5 @@ if __name__ == "__main__":  # replicate bench verdicts | python -m benchmarks.ve
     import json
     import sys
 
-    print(markdown(json.load(sys.stdin)))
+    result = json.load(sys.stdin)
+    print(markdown(result) if "rows" in result else suite_markdown(result["suite"]))  # or suite_table's rows alone

@@ -400,10 +400,18 @@ def suite_checks(proto: protocols.Protocol, tier: str) -> dict[tuple[str, str], 
     groups: dict[tuple[str, str], list[protocols.Check]] = defaultdict(list)
     if t is None:
         return {}
+    last: dict[tuple[str, str], protocols.Check] = {}
     for c in proto.checks:
         if (c.kind == "value" and len(c.expected.per_seed) >= 2 and tier in c.tiers and c.arm in t.arms
                 and c.task in t.tasks and c.band):
             groups[(c.arm, c.id.rsplit("@", 1)[-1])].append(c)
+            if (c.arm, c.task) not in last or c.budget > last[(c.arm, c.task)].budget:
+                last[(c.arm, c.task)] = c
+    for (arm, label), checks in list(groups.items()):
+        if label == "final":  # a task whose last frame is a round budget (walker_walk: 1M) has no @final
+            have = {c.task for c in checks}
+            checks += [c for (a, task), c in sorted(last.items()) if a == arm and task not in have]
+            checks.sort(key=lambda c: c.task)
     return dict(groups)
 
 
