@@ -360,9 +360,6 @@ def line(row: dict) -> str:
     est = "" if row["estimate"] is None else f" ({row['estimate']:.2f} [{row['interval'][0]:.2f}, {row['interval'][1]:.2f}])"
     what = row["verdict"].replace("_", " ")
     n = len(row["tasks"])
-    extra = ""
-    if row["tasks_differ"]:
-        extra = f", differ: {_names(row['tasks_differ'])}"
-    elif row["tasks_incomplete"]:
-        extra = f", incomplete: {_names(row['tasks_incomplete'])}"
+    extra = "".join(f", {word}: {_names(row[key])}" for key, word in
+                    (("tasks_incomplete", "incomplete"), ("tasks_differ", "differ")) if row[key])
     return f"{row['arm']} @{row['budget']} {what} on {n} tasks{est}{extra}"

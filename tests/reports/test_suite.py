@@ -167,3 +167,15 @@ def test_no_suite_without_the_papers_seeds(tmp_path):
         write_run(tmp_path, "drqv2", "ci", "drqv2", "cartpole_balance", seed, flat_curve(500.0, BUDGET, 20_000))
     report = rep.build(tmp_path / "drqv2" / "ci")
     assert report["suite"] == [] and report["checks"]
+
+
+def test_too_few_seeds_straddle_and_say_how_many_more():
+    """Four tasks at 2 seeds: the interval is wider than the margin, so inconclusive, with the
+    extra seeds a task at which it would decide if each task's P held."""
+    rng = np.random.default_rng(1)
+    tasks = [S.TaskData(f"t{i}", f"c{i}", rng.normal(500, 50, 2), rng.normal(500, 50, 10), (450.0, 550.0),
+                        S.SeedAccount.complete(2), BUDGET) for i in range(4)]
+    row = S.verdict("a", "100k", tasks)
+    assert row["verdict"] == "inconclusive" and "straddles" in row["reason"]
+    assert row["more_seeds_needed"] and f"about {row['more_seeds_needed']} more seeds" in row["reason"]
+    assert S.line(row).startswith("a @100k inconclusive on 4 tasks (")
