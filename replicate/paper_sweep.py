@@ -130,7 +130,7 @@ def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, o
     report = guard.write_report(tier_dir)
     if report is None:
         return EXIT_FAILED
-    print(rep.summary_line(report, f"report: {tier_dir / 'report.md'}"))
+    print(rep.summary_line(report, f"report: {tier_dir / 'report.md'}", f"{paper}/{a.tier}"))
     if rep.failed(report):
         code = EXIT_FAILED
     return code

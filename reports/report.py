@@ -430,16 +430,19 @@ def suites(proto: protocols.Protocol, tier: str, runs: list[Run], asked: dict[tu
                 tasks.append(suite.TaskData(c.task, c.id, np.array([]), paper, c.band, None, c.budget))
                 continue
             values, account = value_samples(c, runs, asked)
-            tasks.append(suite.TaskData(c.task, c.id, np.asarray(values, dtype=float), paper, c.band, account,
-                                        c.budget))
+            x = np.asarray(values, dtype=float)
+            tasks.append(suite.TaskData(c.task, c.id, x[np.isfinite(x)], paper, c.band, account, c.budget,
+                                        int((~np.isfinite(x)).sum())))
         out.append(suite.verdict(arm, label, tasks))
     return out
 
 
-def summary_line(report: dict, where: str) -> str:
-    """The command's last line: the checks' count, then each suite verdict."""
+def summary_line(report: dict, where: str, sweep: str | None = None) -> str:
+    """The command's last line: the checks' count, then each suite verdict. ``sweep``: 'PAPER/TIER'
+    (default: the report's own)."""
     s = report["summary"]
-    text = (f"{report['paper']}/{report['tier']}: {s['replicated']} replicated, {s['not_replicated']} not "
+    sweep = sweep or f"{report['paper']}/{report['tier']}"
+    text = (f"{sweep}: {s['replicated']} replicated, {s['not_replicated']} not "
             f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks")
     if report.get("suite"):
         text += "; suite: " + "; ".join(suite.line(r) for r in report["suite"])

@@ -68,6 +68,8 @@ class TaskData:
     account: SeedAccount | None = None
     """What became of our seeds; None when the task has no run in the sweep at all."""
     env_steps: int = 0
+    unreadable: int = 0
+    """Seeds read whose value is not finite (a NaN in eval.csv): counted, never dropped."""
 
 
 # ----------------------------------------------------------------------------- the numbers
@@ -233,6 +235,8 @@ def _task_problem(t: TaskData) -> str | None:
     acc = t.account
     if acc.absent:
         return acc.absent_note()
+    if t.unreadable:
+        return f"{t.unreadable} seed{'s' if t.unreadable != 1 else ''} without a finite value"
     if t.ours.size < 2:
         return f"{t.ours.size} seed{'s' if t.ours.size != 1 else ''} with a value, 2 needed"
     return None

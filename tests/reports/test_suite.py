@@ -179,3 +179,11 @@ def test_too_few_seeds_straddle_and_say_how_many_more():
     assert row["verdict"] == "inconclusive" and "straddles" in row["reason"]
     assert row["more_seeds_needed"] and f"about {row['more_seeds_needed']} more seeds" in row["reason"]
     assert S.line(row).startswith("a @100k inconclusive on 4 tasks (")
+
+
+def test_a_seed_without_a_finite_value_is_counted_not_dropped():
+    rng = np.random.default_rng(2)
+    tasks = [S.TaskData(f"t{i}", f"c{i}", rng.normal(500, 50, 10), rng.normal(500, 50, 10), (450.0, 550.0),
+                        S.SeedAccount.complete(10), BUDGET, unreadable=int(i == 0)) for i in range(20)]
+    row = S.verdict("a", "100k", tasks)
+    assert row["verdict"] == "inconclusive" and "t0: 1 seed without a finite value" in row["reason"]
