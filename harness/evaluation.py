@@ -29,12 +29,14 @@ class Episodes:
 
 
 def run_episodes(env, agent, seed: int, evaluation: int, episodes: int, agent_steps: int,
-                 trace_first: bool = False) -> Episodes:
+                 trace_first: bool = False, seed_each: bool = True) -> Episodes:
     """``episodes`` episodes of ``agent.act(..., eval_mode=True)`` on ``env``, episode ``ep`` of
-    evaluation ``evaluation`` reset with ``seed_stream(seed, "eval_episode", evaluation, ep)``."""
+    evaluation ``evaluation`` reset with ``seed_stream(seed, "eval_episode", evaluation, ep)``;
+    with ``seed_each=False`` reset unseeded (the env's own stream continues, as the official
+    REDQ ``test_agent`` resets its test env)."""
     out = Episodes()
     for ep in range(episodes):
-        obs, _ = env.reset(seed=seed_stream(seed, "eval_episode", evaluation, ep))
+        obs, _ = env.reset(seed=seed_stream(seed, "eval_episode", evaluation, ep) if seed_each else None)
         total, n, done = 0.0, 0, False
         while not done:
             action = agent.act(obs, agent_steps, eval_mode=True)

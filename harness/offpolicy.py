@@ -36,6 +36,9 @@ class OffPolicyTrainer(Trainer):
         self.stored_channels = replay_cfg.obs_shape[0]
         self.seed_frames = run.seed_frames
         self.random_steps = run.random_steps
+        self.update_order = run.update_order
+        self.random_phase = run.random_phase
+        self.episode_seeds = run.episode_seeds
         self.eval_episodes = run.eval_episodes
         self.discount = run.discount
         self.action_rng = np.random.default_rng(seed_stream(seed, "random_actions"))
@@ -54,28 +57,47 @@ class OffPolicyTrainer(Trainer):
         """Only the newest frame of a pixel stack goes to the replay."""
         return obs[-self.stored_channels:] if obs.ndim == 3 else obs
 
+    def _random_phase(self) -> bool:
+        if self.random_phase == "le":
+            return self.agent_steps <= self.random_steps
+        return self.agent_steps < self.random_steps
+
+    def _update(self, metrics: dict[str, float], agent_steps: int) -> dict[str, float]:
+        out = self.agent.update(self.replay, agent_steps)
+        self.updates = int(self.agent.updates)
+        check_finite(out)
+        return {**metrics, **out}
+
     def step(self) -> dict[str, float]:
+        """One agent step in the order ``run.update_order`` names (see RunSettings): "after_store"
+        acts, steps the env, stores the transition and then updates once the replay holds more
+        than seed_frames transitions (REDQ's and DroQ's official loop); "before_env_step" acts,
+        updates once env_steps >= seed_frames, then steps and stores (DrQ-v2's)."""
         t0 = time.perf_counter()
         if self._obs is None:
-            self._obs, _ = self.env.reset(seed=seed_stream(self.seed, "train_episode", self.episodes))
+            seed = seed_stream(self.seed, "train_episode", self.episodes) if self.episode_seeds == "each" else None
+            self._obs, _ = self.env.reset(seed=seed)
             self.replay.start_episode(self._store_view(self._obs))
             self.episode_return = 0.0
-        if self.agent_steps < self.random_steps:
+        if self._random_phase():
             action = self.action_rng.uniform(-1.0, 1.0, self.env.action_space.shape).astype(np.float32)
         else:
             action = self.agent.act(self._obs, self.agent_steps, eval_mode=False)
         t1 = time.perf_counter()
         metrics: dict[str, float] = {}
-        if self.env_steps >= self.seed_frames:
-            metrics = self.agent.update(self.replay, self.agent_steps)
-            self.updates = int(self.agent.updates)
-            check_finite(metrics)
+        step = self.agent_steps
+        if self.update_order == "before_env_step" and self.env_steps >= self.seed_frames:
+            metrics = self._update(metrics, step)
         t2 = time.perf_counter()
         obs, reward, terminated, truncated, _ = self.env.step(action)
         self.replay.add(action, reward, self._store_view(obs), terminated, truncated)
         self.episode_return += float(reward)
         self.agent_steps += 1
         self.env_steps += self.action_repeat
+        t3 = time.perf_counter()
+        if self.update_order == "after_store" and self.env_steps > self.seed_frames:
+            metrics = self._update(metrics, step)
+        t4 = time.perf_counter()
         if terminated or truncated:
             self._obs = None
             self.episodes += 1
@@ -83,9 +105,9 @@ class OffPolicyTrainer(Trainer):
             metrics = {**metrics, "episode_return": self.episode_return}
         else:
             self._obs = obs
-        t3 = time.perf_counter()
-        self.cost["collect_s"] += (t1 - t0) + (t3 - t2)
-        self.cost["update_s"] += t2 - t1
+        t5 = time.perf_counter()
+        self.cost["collect_s"] += (t1 - t0) + (t3 - t2) + (t5 - t4)
+        self.cost["update_s"] += (t2 - t1) + (t4 - t3)
         return metrics
 
     def evaluate(self) -> dict[str, float]:
@@ -95,7 +117,8 @@ class OffPolicyTrainer(Trainer):
         if self._eval_env is None:
             self._eval_env = self.make_env(seed_stream(self.seed, "eval_env"))
         episodes = run_episodes(self._eval_env, self.agent, self.seed, self.evaluations, self.eval_episodes,
-                                self.agent_steps, trace_first=self.agent.estimates_q)
+                                self.agent_steps, trace_first=self.agent.estimates_q,
+                                seed_each=self.episode_seeds == "each")
         bias = normalized_q_bias(self.agent, episodes.trace, self.discount) if episodes.trace else []
         self.evaluations += 1
         self.cost["eval_s"] += time.perf_counter() - t0

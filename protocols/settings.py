@@ -37,7 +37,28 @@ class RunSettings:
     seed_frames: int = 0
     """Env steps before the first gradient update (a parallel collector's warm-up)."""
     random_steps: int = 0
-    """Env steps of uniform random actions at the start of training."""
+    """Env steps of uniform random actions at the start of training (see ``random_phase``)."""
+    update_order: str = "before_env_step"
+    """Where a training step's gradient updates fall (:class:`harness.offpolicy.OffPolicyTrainer`).
+    "before_env_step": act, update on the replay so far, step the env, store the transition; the
+    first update at env_steps >= seed_frames (facebookresearch/drqv2 ``train.py``: act, ``if not
+    seed_until_step: agent.update``, ``train_env.step``). "after_store": act, step the env, store,
+    then update, the first update once the replay holds more than seed_frames transitions
+    (watchernyu/REDQ ``train_redq_sac.py`` and DroQ's ``OriginalREDQCodebase/main.py``:
+    ``store_data`` then ``train``, which does nothing while ``replay size <= delay_update_steps``).
+    Both take the same number of updates by a given env step; "after_store" lets the newest
+    transition into them and acts on the policy they produced."""
+    random_phase: str = "lt"
+    """Which agent steps take uniform random actions: "lt" those with agent_steps < random_steps
+    (random_steps of them); "le" those with agent_steps <= random_steps (random_steps + 1), as the
+    official REDQ/DroQ ``get_exploration_action`` samples while ``replay size <= start_steps``."""
+    episode_seeds: str = "each"
+    """How the off-policy trainer's episodes are seeded. "each": every training episode's reset
+    from (root seed, episode index) and every evaluation episode's from (root seed, evaluation,
+    episode), so a resumed run replays a straight one exactly. "first": each env (train, eval)
+    is seeded at its first reset only and later resets continue its own stream, as the official
+    REDQ/DroQ loop seeds ``env`` and ``test_env`` once (it also reseeds them every epoch, which
+    this does not); a run resumed from a checkpoint then starts the env streams afresh."""
     discount: float = 0.99
     """The return's discount factor."""
     n_step: int = 1
@@ -87,6 +108,14 @@ class RunSettings:
         return transitions + -(-transitions // max(1, int(shortest_episode))) + 2
 
 
+CHOICES: dict[str, tuple[str, ...]] = {
+    "update_order": ("before_env_step", "after_store"),
+    "random_phase": ("lt", "le"),
+    "episode_seeds": ("each", "first"),
+}
+"""The values a string run setting may take."""
+
+
 def _typed(name: str, value: Any, default: Any) -> Any:
     if name == "utd_schedule":
         if value is None:
@@ -95,6 +124,11 @@ def _typed(name: str, value: Any, default: Any) -> Any:
             raise RunSettingsError(f"{name}: expected [[env_steps, utd], ...], got {value!r}")
         return tuple((int(a), int(b)) for a, b in value)
     kind = type(default)
+    if kind is str:
+        choices = CHOICES.get(name)
+        if not isinstance(value, str) or (choices and value not in choices):
+            raise RunSettingsError(f"{name}: expected one of {', '.join(choices or ['a string'])}, got {value!r}")
+        return value
     if kind is bool:
         if not isinstance(value, bool):
             raise RunSettingsError(f"{name}: expected a boolean, got {value!r}")

@@ -245,7 +245,9 @@ def planned_updates(spec: RunSpec) -> int:
         last = -(-spec.budget // a) * a
         ends = [s for s, _ in sched[1:]] + [last + 1]
         return sum(u * _multiples(a, max(s0, start, a), min(s1, last + 1)) for (s0, u), s1 in zip(sched, ends))
-    # The off-policy trainer updates before each env step once env_steps >= seed_frames.
+    # The off-policy trainer updates at the steps t = seed_frames..budget-1, with the utd in force
+    # at t: before t's env step once env_steps >= seed_frames, or after storing t's transition once
+    # the replay holds more than seed_frames (run.update_order); the same steps either way.
     bounds = [s for s, _ in sched] + [spec.budget]
     total = 0
     for (s0, u), s1 in zip(sched, bounds[1:]):
