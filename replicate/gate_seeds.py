@@ -30,7 +30,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for check in gates:
         for label, d in (("learned", a.learned_dir), ("lr0", a.lr0_dir)):
-            vals = seed_values(check, d)
+            vals = seed_values(check, d) if d.is_dir() else {}
+            if not vals:
+                print(f"gate seeds: no {check.arm}/{check.task} runs under {d}", file=sys.stderr)
+                return 2
             shown = ", ".join("nan" if v is None else f"{v:.4g}" for v in vals.values())
             print(f"{check.id} {label} (seeds {', '.join(map(str, vals))}): [{shown}]")
     return 0

@@ -100,3 +100,17 @@ def test_drqv2_gate_changes_only_its_own_settings():
     for tier in ("ci", "paper"):
         s = proto.resolve(tier, "drqv2", proto.tiers[tier].tasks[0]).as_dict()
         assert s["run"]["discount"] == 0.99 and s["agent"]["update_every_steps"] == 2, tier
+
+
+def test_gate_seeds_reads_each_seed_as_the_gate_does(tmp_path, capsys):
+    """``python -m replicate.gate_seeds``: the values a protocol's calibration table records."""
+    from replicate import gate_seeds
+
+    learned = fake_gate_runs(tmp_path / "l", "rad", {0: 19.5, 1: 21.25, 2: 16.0})
+    lr0 = fake_gate_runs(tmp_path / "z", "rad", {0: 3.5, 1: 2.0, 2: 7.75})
+    assert gate_seeds.main(["rad", str(learned), str(lr0)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith("learned (seeds 0, 1, 2): [19.5, 21.25, 16]")
+    assert out[1].endswith("lr0 (seeds 0, 1, 2): [3.5, 2, 7.75]")
+    assert gate_seeds.main(["rad", str(learned), str(tmp_path / "missing")]) == 2
+    assert "no rad-crop/pixel_reach runs under" in capsys.readouterr().err
