@@ -1,29 +1,11 @@
 """Diagnostic (issue #33): the official REDQ loop (train_redq_sac.py, unchanged, via the shared
 runner's facade) driving OUR SACAgent and Replay instead of REDQSACAgent. Usage: SEED."""
 import json, os, sys
-sys.path.insert(0, os.environ.get("SHARED_TOOLS", "/work/shared/tools") + "/official_loops/redq")
-sys.path.insert(0, os.environ["REDQ_OFFICIAL"])
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
 import numpy as np
 import torch
-torch.set_num_threads(1)
-from experiments import train_redq_sac as T
-from redq.algos import core
+from _common import T, core, run_ci_tier
 from agents.sac import SACAgent, SACConfig
 from agents.replay import Replay, ReplayConfig
-
-returns = []
-class Recorder:
-    def __init__(self, **kw): pass
-    def save_config(self, *a, **k): pass
-    def store(self, **kw): pass
-    def log_tabular(self, *a, **k): pass
-    def dump_tabular(self, *a, **k): pass
-
-def test_agent(agent, test_env, max_ep_len, logger, n_eval=1):
-    rets = core.test_agent(agent, test_env, max_ep_len, logger, n_eval=5)
-    returns.append(float(np.mean(rets)))
-    return rets
 
 SEED = int(sys.argv[1])
 
@@ -97,10 +79,5 @@ class OurAgent:
 if os.environ.get("NUMPY_SUBSETS") == "1":  # target subsets as np.random.choice(N, M, replace=False) draws them: permutation(N)[:M]
     _randperm = torch.randperm
     torch.randperm = lambda n, generator=None, device=None: torch.as_tensor(np.random.permutation(n))
-T.EpochLogger = Recorder
-T.test_agent = test_agent
 T.REDQSACAgent = OurAgent
-T.redq_sac("InvertedPendulum-v5", seed=SEED, epochs=1, steps_per_epoch=1000, hidden_sizes=(128, 128),
-           batch_size=64, start_steps=500, utd_ratio=5, num_Q=10, num_min=2, target_entropy="auto",
-           policy_update_delay=20, evaluate_bias=False)
-print(json.dumps({"seed": SEED, "return": returns[-1]}))
+print(json.dumps({"seed": SEED, "return": run_ci_tier(SEED)}))
