@@ -107,7 +107,7 @@ def main(argv: list[str]) -> int:
     report["gl"]["render_health"] = render_health(in_use) if isinstance(in_use, dict) else []
     print(json.dumps(report, indent=2))
     print(f"doctor: cpu {report['machine']['cpu']}, {report['machine']['cores']} cores, torch kernels "
-          f"{report['machine'].get('cpu_capability', provenance.cpu_capability())}", file=sys.stderr)
+          f"{provenance.cpu_capability()}", file=sys.stderr)
     rates = {b: report["gl"].get(f"{b}_frames_per_s") for b in found}
     usable = {b: r for b, r in rates.items() if isinstance(r, dict)}
     if found and not usable:

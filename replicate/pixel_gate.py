@@ -31,8 +31,9 @@ from reports import report as rep
 
 def gate_runs(proto: protocols.Protocol, out: str, learning: bool = True,
               seeds: tuple[int, ...] | None = None) -> list[sweep.PlannedRun]:
-    """One planned run per gate seed (or per one of ``seeds``, to measure calibration seeds), under OUT/PAPER/synthetic[-lr0]/ (learning disabled: the
-    paper's ``LEARNING_DISABLED`` delta, as the tiers' lr=0 control applies it)."""
+    """One planned run per gate seed (or per one of ``seeds``, to measure calibration seeds), under
+    OUT/PAPER/synthetic[-lr0]/ (learning disabled: the paper's ``LEARNING_DISABLED`` delta, as the
+    tiers' lr=0 control applies it)."""
     paper, g = proto.name, proto.synthetic_gate
     resolved = proto.resolve_gate()
     settings = resolved.as_dict() if learning else lr0_control.disabled_settings(paper, resolved, g.budget)
@@ -58,9 +59,9 @@ def verdict(proto: protocols.Protocol, gate_dir: Path, seeds: tuple[int, ...] | 
 
 def run_gate(proto: protocols.Protocol, out: str, workers: int, learning: bool,
              seeds: tuple[int, ...] | None = None) -> C.CheckResult:
-    runs = gate_runs(proto, out, learning, seeds)
     g = proto.synthetic_gate
     seeds = seeds or g.seeds
+    runs = gate_runs(proto, out, learning, seeds)
     gate_dir = Path(runs[0].spec.run_dir).parents[2]
     rep.record_request(gate_dir, [g.arm], [g.task], seeds, g.budget)  # the report counts seeds that never ran
     fn = lr0_control.evaluate_one if not learning and lr0_control._runs_evaluations_only(runs[0].spec) else None
