@@ -182,6 +182,10 @@ def compare(new: list[dict], old: dict[tuple[str, str, str], dict]) -> list[dict
             else:
                 row["change"] = "no change"
         out.append(row)
+    tested = sum(not math.isnan(r["p_lower"]) for r in out)
+    for r in out:  # at Holm's first step, the strictest: what a "no change" can rule out
+        r["detectable_drop_80"] = (I.welch_detectable_drop(r["values"], r["previous"]["values"], ALPHA / tested)
+                                   if not math.isnan(r["p_lower"]) else math.nan)
     for key, change in (("p_lower", "regression"), ("p_higher", "improvement")):
         adjusted = I.holm([r[key] for r in out])
         for r, p in zip(out, adjusted):
@@ -213,6 +217,10 @@ def print_comparison(title: str, rows: list[dict], file=None) -> bool:
         was = _iv(prev["value"], prev["ci_lo"], prev["ci_hi"]) if prev else "-"
         change = r["change"].upper() if r["change"] == "regression" else r["change"]
         note = f" ({r['note']})" if r["note"] else ""
+        mdd = r.get("detectable_drop_80", math.nan)
+        if r["change"] == "no change" and not math.isnan(mdd):
+            note += (f" (a drop of {mdd:.1f} or more would be flagged 80% of the time at these seeds)"
+                     if math.isfinite(mdd) else "")
         print(f"  {r['tier']}/{r['arm']}/{r['task']} {r['metric']}: {_iv(r['value'], r['ci_lo'], r['ci_hi'])} "
               f"({r['seeds']} seeds) was {was}: {change}{note}", file=file)
     return any(r["change"] == "regression" for r in rows)

@@ -297,6 +297,21 @@ def welch_test_less(new: ArrayLike, old: ArrayLike) -> float:
     return float(scipy.stats.ttest_ind(x, y, equal_var=False, alternative="less").pvalue)
 
 
+def welch_detectable_drop(new: ArrayLike, old: ArrayLike, alpha: float, power: float = 0.8) -> float:
+    """The smallest true drop of the mean that the one-sided Welch test at level ``alpha`` detects
+    with probability ``power``, if both sides spread as their seeds do (Welch-Satterthwaite df): a
+    planning figure a "no change" is read against. inf when either side has fewer than two seeds."""
+    x, y = _finite(new), _finite(old)
+    if x.size < 2 or y.size < 2:
+        return math.inf
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    se = math.sqrt(vx + vy)
+    if se == 0.0:
+        return 0.0
+    df = (vx + vy) ** 2 / (vx * vx / (x.size - 1) + vy * vy / (y.size - 1))
+    return float((scipy.stats.t.ppf(1 - alpha, df) + scipy.stats.t.ppf(power, df)) * se)
+
+
 def holm(pvalues: Sequence[float]) -> list[float]:
     """Holm's step-down adjusted p-values: rejecting where adjusted p <= alpha keeps the chance of
     any false rejection in the family at most alpha. NaNs stay NaN and do not count."""

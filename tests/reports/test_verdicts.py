@@ -199,3 +199,36 @@ def test_report_rows_show_the_rule_used(tmp_path):
     assert {"interval", "asked", "diverged", "missing", "unfinished", "difference"} <= set(r["observed"])
     md = (tier / "report.md").read_text()
     assert "| judged against |" in md and "Welch-Hsu t 95%" in md and "5 of 5" in md
+
+
+def test_a_no_change_row_states_the_drop_it_would_have_flagged(tmp_path, capsys):
+    drqv2_sweep(tmp_path / "a", like(986.0, 3.0, 4))
+    drqv2_sweep(tmp_path / "b", like(987.0, 4.0, 4))
+    assert history.compare_dirs(tmp_path / "a", tmp_path / "b") == 0
+    out = capsys.readouterr().out
+    assert "no change" in out and "a drop of" in out and "would be flagged 80% of the time" in out
+
+
+@pytest.mark.parametrize("rows", [1, 3])
+def test_the_stated_detectable_drop_is_flagged_80_percent_of_the_time(rows):
+    """Simulated nights at the stated drop on every row: the first row flagged about 80% of the
+    time (Holm's first step is the bound, so at least 80%), and a drop half as large far less."""
+    rng = np.random.default_rng(7)
+    n, sd = 5, 10.0
+
+    def night(drop):
+        new, old = [], {}
+        for t in range(rows):
+            base = {"tier": "nightly", "arm": "a", "task": f"t{t}", "metric": "return@1", "budget": 1,
+                    "protocol_sha256": "p", "checks": "c", "diverged_seeds": [], "failed_seeds": [],
+                    "seeds": n, "value": 0.0, "ci_lo": 0.0, "ci_hi": 0.0}
+            old[("nightly", "a", f"t{t}")] = {**base, "values": list(rng.normal(0, sd, n))}
+            new.append({**base, "values": list(rng.normal(-drop, sd, n))})
+        return history.compare(new, old)
+
+    # the figure a row states depends on its own seeds' spread; at sd as drawn, its expectation:
+    stated = float(np.median([night(0.0)[0]["detectable_drop_80"] for _ in range(100)]))
+    hit = np.mean([night(stated)[0]["change"] == "regression" for _ in range(250)])
+    half = np.mean([night(stated / 2)[0]["change"] == "regression" for _ in range(250)])
+    assert 0.70 <= hit <= 0.97, (hit, half)
+    assert half < 0.6, half
