@@ -98,6 +98,11 @@ class Expected:
     verdict then compares our seeds with these, so the paper's own uncertainty counts."""
     per_seed_censored: tuple[bool, ...] = ()
     """For per-seed steps-to-threshold values: the seeds that never crossed (censored)."""
+    borrowed_relative_sd: float | None = None
+    """Where the paper publishes no spread for this number: a seed sd borrowed from elsewhere, as
+    a share of the value, with ``borrowed_from`` saying from where and why. It only states the
+    check's power and false-replicated rate (reports.calibration.operating); no verdict reads it."""
+    borrowed_from: str = ""
 
 
 @dataclass(frozen=True)
@@ -585,8 +590,17 @@ def _expected(er: _Reader) -> Expected:
     per_censored = er.get("per_seed_censored", list, [])
     if per_censored and (len(per_censored) != len(per_seed) or not all(isinstance(x, bool) for x in per_censored)):
         er.fail("per_seed_censored", f"expected {len(per_seed)} booleans, one per per_seed value")
+    borrowed = er.get("borrowed_relative_sd", (int, float), None)
+    borrowed_from = er.get("borrowed_from", str, "")
+    if borrowed is not None and not (0 < borrowed < 10 and math.isfinite(borrowed)):
+        er.fail("borrowed_relative_sd", f"expected a share of the value in (0, 10), got {borrowed!r}")
+    if (borrowed is None) != (not borrowed_from.strip()):
+        er.fail("borrowed_from", "a borrowed spread and the source it is borrowed from go together")
+    if borrowed is not None and (per_seed or er.get("spread", (int, float), None) is not None):
+        er.fail("borrowed_relative_sd", "a spread is borrowed only where the paper publishes none")
     return Expected(float(ev), source, er.get("derivation", str, ""), er.get("spread", (int, float), None),
-                    er.get("seeds", int, None), tuple(float(x) for x in per_seed), tuple(per_censored))
+                    er.get("seeds", int, None), tuple(float(x) for x in per_seed), tuple(per_censored),
+                    None if borrowed is None else float(borrowed), borrowed_from)
 
 
 def _band(cr: _Reader, kind: str) -> tuple[float, float] | None:

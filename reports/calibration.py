@@ -15,13 +15,14 @@ on seeds drawn from a stated model, with a fixed random seed, so the figures are
 
 from __future__ import annotations
 
+import functools
 import math
+import zlib
 from collections.abc import Callable
 
 import numpy as np
 
 from reports import checks as C
-from reports import history
 from reports import inference as I
 from reports import stats
 
@@ -173,7 +174,7 @@ def steps_rates(truth_median: float, n: int, reps: int, rng: np.random.Generator
 def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generator, holm: bool = True) -> float:
     """No true change: how often one night of a paper (``tasks`` rows, n seeds each side) flags a
     regression, through history.compare (Welch + Holm), or per row at 5% without Holm."""
-    flagged = 0
+    from reports import history  # history reads reports, which read this module    flagged = 0
     for _ in range(reps):
         new, old = [], {}
         for t in range(tasks):
@@ -193,16 +194,47 @@ def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generato
 # ----------------------------------------------------------------------------- power per tier
 
 
-def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: float | None = None) -> float | None:
+def spread_model(check) -> tuple[str, float | None, str]:
+    """(model, sd, where it comes from) of the seeds a check's power is simulated with: the
+    paper's per-seed values, its published sd, a borrowed one (``Expected.borrowed_relative_sd``),
+    or none."""
+    e = check.expected
+    if e.per_seed:
+        sd = float(np.std(e.per_seed, ddof=1)) if len(e.per_seed) >= 2 else None
+        return "per_seed", sd, f"the paper's {len(e.per_seed)} per-seed values ({e.source})"
+    if e.spread:
+        seeds = f" over {e.seeds} seeds" if e.seeds else ""
+        return "published", float(e.spread), f"published sd {e.spread:g}{seeds} ({e.source})"
+    if e.borrowed_relative_sd:
+        return ("borrowed", e.borrowed_relative_sd * abs(e.value),
+                f"borrowed: {e.borrowed_relative_sd:g} x the expected value, {e.borrowed_from}")
+    what = f"; the expected value is {e.derivation}" if e.derivation else ""
+    return "none", None, f"none: no spread is published or borrowed for this number{what}"
+
+
+def wrong_effect(check) -> tuple[str, Callable[[np.ndarray], np.ndarray]] | None:
+    """The stated wrong implementation a check's false-replicated rate is measured at: one seed
+    sd worse for a value, 20% more steps for a steps-to-threshold."""
+    _, sd, _ = spread_model(check)
+    if check.kind == "value" and sd:
+        return f"one seed sd worse ({sd:.3g} lower)", lambda x: x - sd
+    if check.kind == "steps_to_threshold":
+        return "20% slower (1.2x the steps)", lambda x: 1.2 * x
+    return None
+
+
+def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: float | None = None,
+                wrong: Callable[[np.ndarray], np.ndarray] | None = None) -> float | None:
     """P(replicated) for one protocol check when our n seeds come from a method at the paper's
     value: resampled from the paper's own seeds where published, else N(value, sd) with the
-    published spread (or ``spread``, e.g. a ci gate's measured sd). None where no model exists
-    (orderings, ratios, or no spread known)."""
+    published spread, a borrowed one, or ``spread`` (e.g. a ci gate's measured sd). ``wrong``
+    maps those seeds to a wrong method's (wrong_effect): then the rate is a false replicated.
+    None where no model exists (orderings, ratios, or no spread known)."""
     e = check.expected
     if check.kind not in ("value", "at_least", "steps_to_threshold"):
         return None
     ref = I.Reference(e.value, e.spread, e.seeds, e.per_seed, e.per_seed_censored)
-    sd = spread if spread is not None else e.spread
+    sd = spread if spread is not None else spread_model(check)[1] if not e.per_seed else None
     if check.kind == "at_least" and check.calibration:
         # a calibrated per-commit gate: the worst of its streams and their pool
         return min(r["power"] for r in gate_streams(check, n))
@@ -220,6 +252,8 @@ def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: floa
             cens = np.zeros(n, bool)
         else:
             return None
+        if wrong is not None:
+            x = wrong(x)
         if check.kind == "value":
             res = C.value_check(x, ref, check.band, check.statistic)
         elif check.kind == "at_least":
@@ -230,6 +264,48 @@ def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: floa
             res = C.steps_to_threshold_check(x, cens, ref, check.band, check.budget, statistic=check.statistic)
         hits += res.verdict == C.REPLICATED
     return hits / reps
+
+
+OPERATING_REPS = 200
+"""Simulated sweeps per figure of a report row's operating characteristics (+-3% at 80%)."""
+POWER_GOAL = 0.8
+"""A check's own row reads replicated only where its power at its seeds reaches this."""
+
+
+@functools.lru_cache(maxsize=2048)
+def operating(check, n: int) -> dict:
+    """What a check can say at n seeds, for its report row: where the spread its figures are
+    simulated with comes from, its power (P(replicated) for a method at the paper's value) and
+    its false-replicated rate at a stated wrong effect. Seeded by the check and n alone, so a
+    row's figures do not depend on what else the report holds."""
+    model, sd, source = spread_model(check)
+    rng = np.random.default_rng([20261218, zlib.crc32(check.id.encode()), n])
+    out = {"seeds": n, "spread_model": model, "spread": sd, "spread_source": source, "power": None,
+           "power_goal": POWER_GOAL, "wrong_effect": None, "false_replicated": None, "note": ""}
+    if check.kind == "at_least" and check.calibration:
+        streams = gate_streams(check, n)
+        learned = sum(len(st.learned) for st in check.calibration)
+        out.update(spread_model="measured", spread_source=f"measured: {learned} learned and "
+                   f"{sum(len(st.lr0) for st in check.calibration)} lr=0 seeds on {len(check.calibration)} "
+                   "numerical streams (the protocol's calibration tables)",
+                   power=min(r["power"] for r in streams), wrong_effect="learning disabled (lr = 0)",
+                   false_replicated=max(r["false_pass"] for r in streams),
+                   note="a per-commit gate: the worst stream's figures")
+        return out
+    if check.kind in ("ordering", "cost_ratio", "ratio"):
+        out["note"] = ("an ordering: with no true difference it reads replicated at most 5% of the time (exact "
+                       "one-sided rank test); the paper states no effect size, so no power is stated"
+                       if check.kind == "ordering" else
+                       "a ratio: no per-seed model of both arms, so no power is stated")
+        return out
+    out["power"] = check_power(check, n, OPERATING_REPS, rng)
+    w = wrong_effect(check)
+    if w is not None and out["power"] is not None:
+        out["wrong_effect"] = w[0]
+        out["false_replicated"] = check_power(check, n, OPERATING_REPS, rng, wrong=w[1])
+    if out["power"] is None:
+        out["note"] = "no spread, so no power or false-replicated rate can be stated"
+    return out
 
 
 def _gate_power(check, mean: float, sd: float, n: int, reps: int, rng: np.random.Generator) -> float:

@@ -106,6 +106,21 @@ class CheckResult:
         return sum(len(a.diverged) + len(a.failed) for a in self.accounts)
 
 
+def withhold_underpowered(res: CheckResult, power: float | None, seeds: int, goal: float) -> CheckResult:
+    """A value or steps check reads replicated only where its power at its seeds (the chance a
+    method at the paper's value reads replicated, reports.calibration.operating) reaches ``goal``:
+    below it, "inside the band" is not told apart from the luck of a check that mostly cannot
+    say yes (Anderson & Maxwell 2016), so the row says so and leaves the claim to the suite
+    verdict or more seeds. Per-commit gates (at-least rules on our measured seeds) are not
+    judged here."""
+    if res.verdict != REPLICATED or power is None or power >= goal:
+        return res
+    return replace(res, verdict=INCONCLUSIVE,
+                   reason=(f"{res.reason.rstrip('.')}; but at {seeds} seeds this check reads replicated for a "
+                           f"method at the paper's value only {power:.0%} of the time (< {goal:.0%}), so its pass "
+                           "is not claimed: the suite verdict or more seeds decide"))
+
+
 # ----------------------------------------------------------------------------- formatting
 
 

@@ -12,6 +12,7 @@ Every interval is 95%. Nothing here reads files, keeps state or draws random num
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -87,6 +88,13 @@ def _two_sided(confidence: float) -> float:
     return 1.0 - (1.0 - confidence) / 2.0
 
 
+@functools.lru_cache(maxsize=4096)
+def t_quantile(q: float, df: float) -> float:
+    """Student-t quantile, cached: the simulations that measure the rules (reports.calibration)
+    ask for the same few (q, df) pairs hundreds of thousands of times."""
+    return float(scipy.stats.t.ppf(q, df))
+
+
 # ----------------------------------------------------------------------------- means
 
 
@@ -94,7 +102,7 @@ def t_from_moments(mean: float, sd: float, n: int, confidence: float = CONFIDENC
     """(lo, hi) of the Student-t interval for a mean from its sample mean, sd and count."""
     if n < 2:
         return -INF, INF
-    half = float(scipy.stats.t.ppf(_two_sided(confidence), n - 1)) * sd / math.sqrt(n)
+    half = t_quantile(_two_sided(confidence), n - 1) * sd / math.sqrt(n)
     return mean - half, mean + half
 
 
@@ -126,7 +134,7 @@ def welch_from_moments(mean: float, sd: float, n: int, ref: Reference,
     if se == 0:
         d = mean - p_mean
         return d, d
-    half = float(scipy.stats.t.ppf(_two_sided(confidence), min(n, p_n) - 1)) * se
+    half = t_quantile(_two_sided(confidence), min(n, p_n) - 1) * se
     d = mean - p_mean
     return d - half, d + half
 
@@ -147,6 +155,7 @@ def welch_interval(x: ArrayLike, ref: Reference, confidence: float = CONFIDENCE)
 # ----------------------------------------------------------------------------- medians, censoring
 
 
+@functools.lru_cache(maxsize=1024)
 def order_statistic_rank(n: int, confidence: float = CONFIDENCE) -> int:
     """The largest k with P(x(k) <= median <= x(n-k+1)) >= confidence, or 0 when none exists
     (fewer than 6 seeds at 95%: even [min, max] covers only 1 - 2^(1-n))."""
@@ -157,6 +166,7 @@ def order_statistic_rank(n: int, confidence: float = CONFIDENCE) -> int:
     return k
 
 
+@functools.lru_cache(maxsize=64)
 def min_seeds_for_median(confidence: float = CONFIDENCE) -> int:
     n = 1
     while order_statistic_rank(n, confidence) == 0:
@@ -242,7 +252,7 @@ def fieller_interval(a: ArrayLike, b: ArrayLike, confidence: float = CONFIDENCE)
     if n < 2:
         return Interval(point, -INF, INF, n, "none (one seed has no spread)", needs=2)
     va, vb = float(x.var(ddof=1)) / x.size, float(y.var(ddof=1)) / y.size
-    t2 = float(scipy.stats.t.ppf(_two_sided(confidence), n - 1)) ** 2
+    t2 = t_quantile(_two_sided(confidence), n - 1) ** 2
     qa = mb * mb - t2 * vb
     qb = -2.0 * ma * mb
     qc = ma * ma - t2 * va

@@ -153,13 +153,25 @@ def judged_cell(row: dict) -> str:
     return fmt(row["expected"]["value"])
 
 
+def operating_cell(ops: dict | None) -> str:
+    """'0.94 / 0.03 (one seed sd worse; spread borrowed)': the check's power and false-replicated
+    rate at its seeds, or why none is stated."""
+    if not ops or ops.get("power") is None:
+        return "not stated" + (f" ({ops['spread_model']} spread)" if ops and ops.get("spread_model") == "none" else "")
+    false = "" if ops.get("false_replicated") is None else f" / {ops['false_replicated']:.2f}"
+    what = f"{ops['wrong_effect']}; " if ops.get("wrong_effect") else ""
+    return f"{ops['power']:.2f}{false} ({what}spread {ops['spread_model'].replace('_', '-')})"
+
+
 def checks_table(report: dict) -> Section:
     rows = []
     for row in report["checks"]:
         o = row["observed"]
         verdict = f"**{row['verdict']}**" + ("" if row["required"] else " (informational)")
-        rows.append([row["id"], judged_cell(row), o.get("display") or fmt(o.get("value")), seed_cell(o), verdict])
-    table = Table(["check", "judged against", "observed", "seeds", "verdict"], rows, cls="checks")
+        rows.append([row["id"], judged_cell(row), o.get("display") or fmt(o.get("value")), seed_cell(o),
+                     operating_cell(row.get("operating")), verdict])
+    table = Table(["check", "judged against", "observed", "seeds", "power / false replicated", "verdict"], rows,
+                  cls="checks")
     return Section("Checks", [table] if rows else ["No check of this paper's tier applies to this sweep."], id="checks")
 
 
@@ -170,6 +182,14 @@ def _check_details(row: dict) -> str:
     deriv = f"; {e['derivation']}" if e.get("derivation") else ""
     interval = f" Interval: {o['interval']}." if o.get("interval") else ""
     more = f" About {row['more_seeds_needed']} more seeds would decide it." if row.get("more_seeds_needed") else ""
+    ops = row.get("operating") or {}
+    if ops.get("power") is not None:
+        false = (f"; a method {ops['wrong_effect']} reads replicated {ops['false_replicated']:.0%} of the time"
+                 if ops.get("false_replicated") is not None else "")
+        more += (f" At {ops['seeds']} seeds a method at the paper's value reads replicated "
+                 f"{ops['power']:.0%} of the time{false}; spread: {ops['spread_source']}.")
+    elif ops:
+        more += f" Spread: {ops['spread_source']}." + (f" {ops['note'][0].upper()}{ops['note'][1:]}." if ops.get("note") else "")
     return (f"**{row['id']}** ({row['kind']}, `{row['metric']}`): **{row['verdict']}**: {row['reason'].rstrip('.')}. "
             f"Expected {fmt(e['value'])}{spread} ({e['source']}{seeds}{deriv}).{interval}{more}")
 

@@ -21,7 +21,7 @@ import protocols
 from protocols.settings import RunSettings
 from harness import provenance
 from reports import checks as C
-from reports import figures, records, render, stats, suite, variants, versions
+from reports import calibration, figures, records, render, stats, suite, variants, versions
 from reports.rrd import write_rrd
 
 
@@ -326,6 +326,11 @@ def _row(check: protocols.Check, res: C.CheckResult) -> dict:
     }
 
 
+def _asked_n(res: C.CheckResult) -> int:
+    """The seeds a check asked for (its first arm's): the count its power is stated at."""
+    return len(res.accounts[0].asked) if res.accounts else res.seeds
+
+
 # ------------------------------------------------------------------------- the report
 def build(tier_dir: Path) -> dict:
     runs = collect(tier_dir)
@@ -346,7 +351,11 @@ def build(tier_dir: Path) -> dict:
         if check.budget > sweep_budget:
             skipped += 1
             continue
-        rows.append(_row(check, evaluate_check(check, runs, asked)))
+        res = evaluate_check(check, runs, asked)
+        ops = calibration.operating(check, _asked_n(res))
+        if check.kind in ("value", "steps_to_threshold"):
+            res = C.withhold_underpowered(res, ops["power"], _asked_n(res), calibration.POWER_GOAL)
+        rows.append({**_row(check, res), "operating": ops})
     statuses = defaultdict(int)
     for r in runs:
         statuses[r.status] += 1

@@ -37,13 +37,33 @@ def check_row(report, cid):
 
 
 def test_results_that_meet_the_paper_replicate_and_exit_0(tmp_path, capsys):
-    tier = make_sweep(tmp_path, [988.0, 990.0, 986.0, 989.0])
+    tier = make_sweep(tmp_path, [988.0, 990.0, 986.0, 989.0, 987.0, 991.0, 985.0, 988.0, 990.0, 986.0])
     report = rep.write(tier)
     row = check_row(report, "drqv2/cartpole_balance/return@100k")
     assert row["verdict"] == "replicated", row["reason"]
+    ops = row["operating"]
+    assert ops["seeds"] == 10 and ops["power"] >= 0.8 and ops["spread_model"] == "per_seed"
+    assert ops["wrong_effect"].startswith("one seed sd worse") and 0.0 <= ops["false_replicated"] <= 1.0
     assert row["expected"]["source"].startswith("facebookresearch/drqv2 curves/dmc_cartpole_balance.csv")
     assert report["checks_skipped_budget"] > 0  # the 500k/final checks need a longer sweep
     assert cli.main(["report", str(tmp_path)]) == 0
+
+
+def test_an_underpowered_check_does_not_claim_its_pass(tmp_path):
+    """4 seeds inside the margin: the interval rule alone says replicated, but at 4 seeds this
+    check reads replicated for a correct method about 60% of the time, under the 80% a row needs
+    (issue 27): inconclusive, saying why. Without the clause the same row reads replicated."""
+    from reports import calibration, checks
+
+    tier = make_sweep(tmp_path, [988.0, 990.0, 986.0, 989.0])
+    row = check_row(rep.build(tier), "drqv2/cartpole_balance/return@100k")
+    assert row["operating"]["seeds"] == 4 and row["operating"]["power"] < calibration.POWER_GOAL
+    assert row["verdict"] == "inconclusive" and "lies inside the margin" in row["reason"]
+    assert "only" in row["reason"] and "not claimed" in row["reason"]
+    res = checks.value_check([988.0, 990.0, 986.0, 989.0], rep.reference(next(
+        c for c in rep.protocols.load_paper("drqv2").checks if c.id == row["id"]).expected), tuple(row["band"]))
+    assert res.verdict == "replicated"  # the rule that ignores power would claim it
+    assert checks.withhold_underpowered(res, 0.95, 4, calibration.POWER_GOAL).verdict == "replicated"
 
 
 def test_results_that_miss_the_paper_fail_the_report_with_exit_1(tmp_path, capsys):

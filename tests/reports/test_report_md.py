@@ -37,7 +37,7 @@ def test_report_md_reads_top_down(tmp_path):
     assert heads == ["## Suite verdicts", "## Checks", "## Per task", "## Across tasks", "## Substitutions and deviations that concern this sweep",
                      "## Cost", "## Provenance", "## How to read this report"]
     # one table of every check, before any chart
-    header = "| check | judged against | observed | seeds | verdict |"
+    header = "| check | judged against | observed | seeds | power / false replicated | verdict |"
     assert md.count(header) == 1 and md.index(header) < md.index("![")
     table = md.split(header, 1)[1].split("\n\n", 1)[0].strip().splitlines()[1:]
     assert [r.split(" | ")[0].lstrip("| ") for r in table] == [c["id"] for c in report["checks"]]

@@ -39,13 +39,16 @@ def row(report, cid):
     return next(r for r in report["checks"] if r["id"] == cid)
 
 
-@pytest.mark.parametrize("n, verdict", [(2, "inconclusive"), (3, "inconclusive"), (5, "replicated"),
+@pytest.mark.parametrize("n, verdict", [(2, "inconclusive"), (3, "inconclusive"), (5, "inconclusive"),
                                         (10, "replicated")])
 def test_at_the_papers_value(tmp_path, n, verdict):
     """Seeds spread like the paper's own: 2 or 3 cannot decide (the interval is wider than the
-    margin, the paper's uncertainty included), 5 and 10 do; never a false miss."""
+    margin, the paper's uncertainty included); 5 fall inside it, but at 5 seeds the check's power
+    is under 80%, so its row does not claim the pass; 10 do. Never a false miss."""
     r = row(rep.build(drqv2_sweep(tmp_path, like(987.4, 13.0, n))), BALANCE)
     assert r["verdict"] == verdict, r["reason"]
+    if n == 5:
+        assert "lies inside the margin" in r["reason"] and "not claimed" in r["reason"]
     assert r["observed"]["interval"].startswith("Welch-Hsu t 95%, ours minus the paper's 10 seeds")
     assert r["judged"].startswith("the margin [-25, 25]") and r["observed"]["asked"] == n
     if verdict == "inconclusive":
