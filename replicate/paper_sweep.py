@@ -94,6 +94,7 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
         plan_out = sys.stdout if a.dry_run else sys.stderr
         sweep.print_plan(proto, runs, file=plan_out, detail=True if a.plan_detail else None)
+        _print_suite_power(proto, a.tier, runs, plan_out, a.quiet and not a.dry_run)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
     except RunError as e:
         raise UsageError(str(e)) from None
@@ -113,6 +114,18 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
             return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except (BackendUnavailable, locks.Locked) as e:
         raise UsageError(str(e)) from None
+
+
+def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:
+    """The suite verdicts the plan's report will read, and their power at the planned seeds."""
+    if skip:
+        return
+    plan: dict[tuple[str, str], tuple[int, int]] = {}
+    for r in runs:
+        n, b = plan.get((r.spec.arm, r.spec.task), (0, r.spec.budget))
+        plan[(r.spec.arm, r.spec.task)] = (n + 1, min(b, r.spec.budget))
+    for line in rep.planned_suite_lines(rep.planned_suites(proto, tier, plan)):
+        print(line, file=file, flush=True)
 
 
 def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options: BackendOptions) -> int:

@@ -194,6 +194,12 @@ def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generato
 # ----------------------------------------------------------------------------- power per tier
 
 
+OPERATING_REPS = 200
+"""Simulated sweeps per figure of a report row's operating characteristics (+-3% at 80%)."""
+POWER_GOAL = 0.8
+"""A check's own row reads replicated only where its power at its seeds reaches this."""
+
+
 def spread_model(check) -> tuple[str, float | None, str]:
     """(model, sd, where it comes from) of the seeds a check's power is simulated with: the
     paper's per-seed values, its published sd, a borrowed one (``Expected.borrowed_relative_sd``),
@@ -266,12 +272,6 @@ def check_power(check, n: int, reps: int, rng: np.random.Generator, spread: floa
     return hits / reps
 
 
-OPERATING_REPS = 200
-"""Simulated sweeps per figure of a report row's operating characteristics (+-3% at 80%)."""
-POWER_GOAL = 0.8
-"""A check's own row reads replicated only where its power at its seeds reaches this."""
-
-
 @functools.lru_cache(maxsize=2048)
 def operating(check, n: int) -> dict:
     """What a check can say at n seeds, for its report row: where the spread its figures are
@@ -312,6 +312,20 @@ def _gate_power(check, mean: float, sd: float, n: int, reps: int, rng: np.random
     thr = check.threshold if check.threshold is not None else check.expected.value
     return float(np.mean([C.at_least_check(x, thr, check.statistic).verdict == C.REPLICATED
                           for x in rng.normal(mean, sd, (reps, n))]))
+
+
+def seeds_for_goal(check, n: int, goal: float = POWER_GOAL, max_seeds: int = 60) -> int | None:
+    """The fewest seeds above n at which operating() states power >= goal (None: not by max_seeds)."""
+    power = lambda m: operating(check, m)["power"] or 0.0  # noqa: E731
+    lo, hi = n + 1, n + 1
+    while power(hi) < goal:
+        if hi >= max_seeds:
+            return None
+        lo, hi = hi + 1, min(2 * hi, max_seeds)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if power(mid) >= goal else (mid + 1, hi)
+    return lo
 
 
 def seeds_for_power(check, target: float, reps: int, rng: np.random.Generator, spread: float | None = None,

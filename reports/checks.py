@@ -106,7 +106,8 @@ class CheckResult:
         return sum(len(a.diverged) + len(a.failed) for a in self.accounts)
 
 
-def withhold_underpowered(res: CheckResult, power: float | None, seeds: int, goal: float) -> CheckResult:
+def withhold_underpowered(res: CheckResult, power: float | None, seeds: int, goal: float,
+                          seeds_for_goal: Callable[[], int | None] = lambda: None) -> CheckResult:
     """A value or steps check reads replicated only where its power at its seeds (the chance a
     method at the paper's value reads replicated, reports.calibration.operating) reaches ``goal``:
     below it, "inside the band" is not told apart from the luck of a check that mostly cannot
@@ -115,10 +116,13 @@ def withhold_underpowered(res: CheckResult, power: float | None, seeds: int, goa
     judged here."""
     if res.verdict != REPLICATED or power is None or power >= goal:
         return res
-    return replace(res, verdict=INCONCLUSIVE,
+    enough = seeds_for_goal()
+    more = (f"; about {enough - seeds} more seed{'s' if enough - seeds != 1 else ''} give it {goal:.0%}"
+            if enough else "")
+    return replace(res, verdict=INCONCLUSIVE, more_seeds_needed=enough - seeds if enough else None,
                    reason=(f"{res.reason.rstrip('.')}; but at {seeds} seeds this check reads replicated for a "
                            f"method at the paper's value only {power:.0%} of the time (< {goal:.0%}), so its pass "
-                           "is not claimed: the suite verdict or more seeds decide"))
+                           f"is not claimed: the suite verdict or more seeds decide{more}"))
 
 
 # ----------------------------------------------------------------------------- formatting

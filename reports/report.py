@@ -354,7 +354,9 @@ def build(tier_dir: Path) -> dict:
         res = evaluate_check(check, runs, asked)
         ops = calibration.operating(check, _asked_n(res))
         if check.kind in ("value", "steps_to_threshold"):
-            res = C.withhold_underpowered(res, ops["power"], _asked_n(res), calibration.POWER_GOAL)
+            n = _asked_n(res)
+            res = C.withhold_underpowered(res, ops["power"], n, calibration.POWER_GOAL,
+                                          lambda: calibration.seeds_for_goal(check, n))
         rows.append({**_row(check, res), "operating": ops})
     statuses = defaultdict(int)
     for r in runs:
@@ -444,6 +446,51 @@ def suites(proto: protocols.Protocol, tier: str, runs: list[Run], asked: dict[tu
                                         int((~np.isfinite(x)).sum())))
         out.append(suite.verdict(arm, label, tasks))
     return out
+
+
+SUITE_POWER_GOALS = (0.80, 0.95)
+"""What a plan's suite figures are read against: the issue's goals at 5 seeds and at the paper tier's."""
+
+
+def planned_suites(proto: protocols.Protocol, tier: str, plan: dict[tuple[str, str], tuple[int, int]]) -> list[dict]:
+    """For a plan (``plan``: (arm, task) -> (seeds, budget) planned): each suite verdict its
+    report will read, with P(replicated) for a method at the paper's value at the planned seeds,
+    and, where that falls short of SUITE_POWER_GOALS, the seeds a task that reach them. A suite
+    with a task not planned, or not to its budget, is named as one that will read inconclusive."""
+    out = []
+    for (arm, label), checks in suite_checks(proto, tier).items():
+        reached = [c for c in checks if (arm, c.task) in plan and plan[(arm, c.task)][1] >= c.budget]
+        if not reached:
+            continue
+        papers = [np.asarray(c.expected.per_seed, float) for c in checks]
+        bands = [c.band for c in checks]
+        row = {"arm": arm, "budget": label, "tasks": len(checks), "seeds": None, "power": None, "seeds_for": {},
+               "missing": sorted({c.task for c in checks} - {c.task for c in reached})}
+        n = min(plan[(arm, c.task)][0] for c in reached)
+        if not row["missing"]:
+            row.update(seeds=n, power=suite.power(papers, bands, n) if n >= 2 else 0.0)
+        row["seeds_for"] = {g: suite.seeds_for_power(papers, bands, g, above=n if row["power"] is not None else 1)
+                            for g in SUITE_POWER_GOALS if row["power"] is None or row["power"] < g}
+        out.append(row)
+    return out
+
+
+def planned_suite_lines(rows: list[dict]) -> list[str]:
+    """The plan's lines for planned_suites()."""
+    if not rows:
+        return []
+    lines = ["suite verdicts this sweep's report will read: P(replicated) for a method at the paper's value "
+             f"(both sides drawn per task from the paper's mean and sd, {suite.PLAN_REPS} simulated sweeps):"]
+    for r in rows:
+        need = "; ".join(f"{g:.2f} from {n} seeds a task" if n else f"{g:.2f} not by 30 seeds a task"
+                         for g, n in r["seeds_for"].items())
+        head = f"  {r['arm']} @{r['budget']} on {r['tasks']} tasks"
+        if r["missing"]:
+            lines.append(f"{head}: will read inconclusive, {len(r['missing'])} task(s) not planned to this budget "
+                         f"({', '.join(r['missing'][:4])}{' ...' if len(r['missing']) > 4 else ''}); {need}")
+        else:
+            lines.append(f"{head}: {r['power']:.2f} at {r['seeds']} seeds a task" + (f"; {need}" if need else ""))
+    return lines
 
 
 def summary_line(report: dict, where: str, sweep: str | None = None) -> str:

@@ -213,6 +213,41 @@ def _more_seeds(nums: SuiteNumbers, ns: list[int], ms: list[int]) -> int | None:
     return None
 
 
+PLAN_REPS = 200
+"""Simulated sweeps per planning figure (power): +-3% at 80%."""
+
+
+def power(papers: list[np.ndarray], bands: list[tuple[float, float]], n: int, reps: int = PLAN_REPS,
+          seed: int = 0) -> float:
+    """P(replicated) of this rule for a method at the paper's value with n of our seeds a task:
+    both sides drawn from a normal per task with the paper's mean and sd, so the paper's own
+    sampling error counts (the consistency guard's critical value from the published seeds, once,
+    for speed). benchmarks/verdicts.py measures this and the wrong methods in full; this is the
+    planning figure a dry run prints and a tier's seed count is justified by."""
+    rng = np.random.default_rng(seed)
+    null = consistency_null(papers, [n] * len(papers), floors(bands), np.random.default_rng(seed + 1))
+    mu, sd = [float(y.mean()) for y in papers], [float(_sd(y)) for y in papers]
+    hits = 0
+    for _ in range(reps):
+        paper = [rng.normal(m_, s_, y.size) for m_, s_, y in zip(mu, sd, papers)]
+        ours = [rng.normal(m_, s_, n) for m_, s_ in zip(mu, sd)]
+        hits += decide(numbers(ours, paper, bands, rng, q_null=null)) == REPLICATED
+    return hits / reps
+
+
+def seeds_for_power(papers: list[np.ndarray], bands: list[tuple[float, float]], goal: float,
+                    above: int = 1, max_seeds: int = 30) -> int | None:
+    """The fewest seeds a task (above+1..max_seeds) at which power() reaches goal, by bisection
+    (power grows with seeds); None when max_seeds does not."""
+    if power(papers, bands, max_seeds) < goal:
+        return None
+    lo, hi = max(2, above + 1), max_seeds
+    while lo < hi:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if power(papers, bands, mid) >= goal else (mid + 1, hi)
+    return lo
+
+
 def detectable(se: float, df: float, tasks: int) -> float:
     """The smallest true difference per-task Welch-Hsu + Holm (at its first step, GUARD_ALPHA /
     tasks) detects with probability POWER, in points."""

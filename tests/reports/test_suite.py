@@ -187,3 +187,35 @@ def test_a_seed_without_a_finite_value_is_counted_not_dropped():
                         S.SeedAccount.complete(10), BUDGET, unreadable=int(i == 0)) for i in range(20)]
     row = S.verdict("a", "100k", tasks)
     assert row["verdict"] == "inconclusive" and "t0: 1 seed without a finite value" in row["reason"]
+
+
+def _plan(proto, tier, n):
+    t = proto.tiers[tier]
+    return {(arm, task): (n, proto.budget(tier, task)) for arm in t.arms for task in t.tasks}
+
+
+def test_each_paper_tier_seed_count_gives_the_suite_verdict_its_power():
+    """Seeds by power (issue 27, item 5): at the paper tier's seeds, every suite verdict its
+    report reads says replicated for a method at the paper's value at least 95% of the time, and
+    the figure falls with the seeds (so it is not a constant that passes anything)."""
+    for paper in ("drqv2", "drq", "rad", "redq", "droq", "lidar"):
+        proto = protocols.load_paper(paper)
+        n = len(proto.tiers["paper"].seeds)
+        rows = rep.planned_suites(proto, "paper", _plan(proto, "paper", n))
+        assert paper != "drqv2" or len(rows) == 4, rows  # 100k, 500k, 1M, final
+        for r in rows:
+            assert not r["missing"] and r["seeds"] == n and r["power"] >= 0.95, (paper, r)
+    checks = rep.suite_checks(protocols.load_paper("drqv2"), "paper")[("drqv2", "1M")]
+    papers, bands = [np.asarray(c.expected.per_seed, float) for c in checks], [c.band for c in checks]
+    assert S.power(papers, bands, 2) < 0.8 < S.power(papers, bands, 10)
+
+
+def test_the_dry_run_prints_the_suite_power_and_a_short_plan_is_named(capsys, monkeypatch):
+    monkeypatch.setenv("REPLICATE_NO_ESTIMATE", "1")
+    assert cli.main(["drqv2", "--budget", "100k", "--seeds", "0-2", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "suite verdicts this sweep's report will read" in out
+    assert "drqv2 @100k on 24 tasks:" in out and "at 3 seeds a task" in out
+    assert cli.main(["drqv2", "--budget", "100k", "--tasks", "cheetah_run", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "drqv2 @100k on 24 tasks: will read inconclusive, 23 task(s) not planned" in out
