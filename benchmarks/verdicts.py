@@ -31,8 +31,6 @@ REPS = 2000
 """Simulated experiments per interval figure (binomial noise about +-1% at 95%)."""
 CHECK_REPS = 1000
 """Per verdict-rate figure."""
-POWER_REPS = 200
-"""Per check, for the power of each protocol tier."""
 
 
 def _old_value_rule(x, value: float, band: tuple[float, float]) -> str:
@@ -71,27 +69,29 @@ def _row(rows: list, rule: str, model: str, seeds, metric: str, value: float, go
                  "value": round(float(value), 3), "goal": goal})
 
 
-def _tier_power(rng: np.random.Generator, papers) -> list[dict]:
-    """Per paper and tier: P(replicated) at the tier's seed count for every check a model exists
-    for (the paper's seeds resampled, else N(value, published spread); ci gates: N(measured mean,
-    measured spread)); the median over those checks, and how many reach 80%."""
+def _tier_power(papers) -> list[dict]:
+    """Per paper and tier: each check's operating figures at the tier's seed count, as its report
+    row states them (reports.calibration.operating: the paper's seeds resampled, else a normal
+    with the published or borrowed spread; ci gates: their measured streams): the median power
+    over the checks with a model, how many reach 80%, how many borrow their spread, and the
+    median false-replicated rate at each check's stated wrong effect."""
     out = []
     for paper in sorted(papers):
         proto = papers[paper].protocol()
         for tier_name, tier in proto.tiers.items():
             n = len(tier.seeds)
-            powers = []
-            for check in proto.checks:
-                if tier_name in check.tiers and check.arm in tier.arms and check.task in tier.tasks:
-                    p = K.check_power(check, n, POWER_REPS, rng)
-                    if p is not None:
-                        powers.append((check.id, p))
+            ops = [K.operating(c, n) for c in proto.checks
+                   if tier_name in c.tiers and c.arm in tier.arms and c.task in tier.tasks]
+            powered = [o for o in ops if o["power"] is not None]
             total = sum(tier_name in c.tiers for c in proto.checks)
-            row = {"paper": paper, "tier": tier_name, "seeds": n, "checks": total, "modelled": len(powers)}
-            if powers:
-                vals = [p for _, p in powers]
+            row = {"paper": paper, "tier": tier_name, "seeds": n, "checks": total, "modelled": len(powered),
+                   "borrowed": sum(o["spread_model"] == "borrowed" for o in powered)}
+            if powered:
+                vals = [o["power"] for o in powered]
+                false = [o["false_replicated"] for o in powered if o["false_replicated"] is not None]
                 row.update(median_power=round(float(np.median(vals)), 3), min_power=round(min(vals), 3),
-                           at_least_80=sum(v >= 0.8 for v in vals))
+                           at_least_80=sum(v >= K.POWER_GOAL for v in vals),
+                           median_false=round(float(np.median(false)), 3) if false else None)
             out.append(row)
     return out
 
@@ -166,11 +166,11 @@ def run(papers) -> dict:
              "false regression a night", K.false_regression_rate(tasks, n, CHECK_REPS, rng, holm=False), "<= 0.05")
         _row(rows, "regression: bootstrap intervals apart (before)", f"{tasks} rows, no true change", n,
              "false regression a night", _old_regression(rng, tasks, n, CHECK_REPS // 4), "<= 0.05")
-    tier_power = _tier_power(rng, papers)
+    tier_power = _tier_power(papers)
     t1 = time.time()
     suite = suite_table()  # its own fixed seed, so the rows above keep their random stream
     return {"benchmark": "verdicts", "seed": 20261216, "reps": {"interval": REPS, "verdict": CHECK_REPS,
-            "power": POWER_REPS, "suite": SUITE_REPS}, "rows": rows, "tier_power": tier_power,
+            "power": K.OPERATING_REPS, "suite": SUITE_REPS}, "rows": rows, "tier_power": tier_power,
             "suite": suite, "suite_seconds": round(time.time() - t1, 1), "seconds": round(time.time() - t0, 1)}
 
 
@@ -341,14 +341,16 @@ def markdown(result: dict) -> str:
     for (rule, model, metric, goal), by_n in cells.items():
         vals = " | ".join(f"{by_n[n]:.3f}" if n in by_n else "" for n in counts)
         lines.append(f"| {rule} | {model} | {metric} | {vals} | {goal} |")
-    lines += ["", "| paper | tier | seeds | checks | with a model | median power | min | >= 80% |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| paper | tier | seeds | checks | with a model (spread borrowed) | median power | min | >= 80% "
+              "| median false replicated at the stated wrong effect |", "|---|---|---|---|---|---|---|---|---|"]
     for t in result["tier_power"]:
         if t["modelled"]:
-            lines.append(f"| {t['paper']} | {t['tier']} | {t['seeds']} | {t['checks']} | {t['modelled']} | "
-                         f"{t['median_power']:.2f} | {t['min_power']:.2f} | {t['at_least_80']} |")
+            false = "" if t.get("median_false") is None else f"{t['median_false']:.2f}"
+            lines.append(f"| {t['paper']} | {t['tier']} | {t['seeds']} | {t['checks']} | {t['modelled']} "
+                         f"({t.get('borrowed', 0)}) | {t['median_power']:.2f} | {t['min_power']:.2f} | "
+                         f"{t['at_least_80']} | {false} |")
         else:
-            lines.append(f"| {t['paper']} | {t['tier']} | {t['seeds']} | {t['checks']} | 0 | | | |")
+            lines.append(f"| {t['paper']} | {t['tier']} | {t['seeds']} | {t['checks']} | 0 | | | | |")
     if result.get("suite"):
         lines += ["", suite_markdown(result["suite"])]
     return "\n".join(lines)
