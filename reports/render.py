@@ -301,8 +301,13 @@ HOW_TO_READ = [
     "inside 0.5 +- 0.15 and neither guard fires (the tasks' differences no larger than the paper's own seeds "
     "make; no task differing by Welch-Hsu with Holm), not replicated when it lies outside or a guard fires. Per "
     "task: *differs*, *equivalent within the band* (two one-sided tests), or *consistent: no difference shown*, "
-    "with the smallest difference these seeds would detect at 80% power. The per-check verdicts below stay as "
-    "they were, each on its own.",
+    "with the smallest difference these seeds would detect at 80% power. The per-check verdicts below keep their "
+    "rule, each on its own.",
+    "*power / false replicated* (checks table): the chance a method at the paper's value reads replicated at this "
+    "check's seeds, and the chance a stated wrong one does (one seed sd worse; 20% slower for steps; lr = 0 for a "
+    "gate), simulated from the paper's seeds or its published spread, or from a borrowed spread the row names. A "
+    "value or steps check reads replicated only where its power is at least 0.8; below it an interval inside the "
+    "band reads inconclusive and says how many more seeds would give the check that power.",
     "*replicated*: the whole 95% interval lies inside the tolerance band (at or above an at-least threshold). "
     "Where the paper's seeds are published, the interval is for ours minus the paper's and the band becomes a "
     "margin around 0, so the paper's own uncertainty counts.",
