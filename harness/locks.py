@@ -73,6 +73,16 @@ def stale(path: Path, info: dict) -> bool:
     return False
 
 
+def holder(directory: Path) -> dict | None:
+    """Who holds ``directory``'s lock now (its pid, host and start), or None when no live process
+    does: a report tells a running run from an interrupted one by it."""
+    path = Path(directory) / LOCK_NAME
+    info = _read(path)
+    if info is None or stale(path, info):
+        return None
+    return info
+
+
 def _create(path: Path) -> bool:
     try:
         fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)

@@ -458,7 +458,15 @@ def steps_to_threshold_check(values: ArrayLike, censored: ArrayLike, expected: f
 
 
 def display(res: CheckResult, budget: float | None = None) -> str:
-    """'845 [841, 849]', or '>125k' for a median beyond the budget."""
+    """'845 [841, 849]', or '>125k' for a median beyond the budget; never a nan or an infinite
+    interval: where there is no value or no interval it says why ('no seed with a value',
+    '63.2 (1 seed: no interval)')."""
     if math.isinf(res.value) and res.value > 0:
         return f">{_fmt(budget)}" if budget is not None else "beyond the budget"
-    return f"{_fmt(res.value)} [{_end(res.ci95[0])}, {_end(res.ci95[1], budget=budget)}]"
+    if math.isnan(res.value):
+        return "no value (no seed reached these frames)" if res.seeds == 0 else "no value"
+    lo, hi = res.ci95
+    if math.isnan(lo) or math.isnan(hi) or (math.isinf(lo) and math.isinf(hi)):
+        why = f"{res.seeds} seed{'s' if res.seeds != 1 else ''}: no interval" if res.seeds < 2 else "no interval"
+        return f"{_fmt(res.value)} ({why})"
+    return f"{_fmt(res.value)} [{_end(lo)}, {_end(hi, budget=budget)}]"

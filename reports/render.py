@@ -60,12 +60,15 @@ def first_line(report: dict) -> str:
 # ----------------------------------------------------------------------------- the steps
 def verdict_count(report: dict) -> Section:
     s = report["summary"]
-    blocks = [f"**{s['replicated']} replicated, {s['not_replicated']} not replicated, {s['inconclusive']} inconclusive** "
-              f"of {s['checks']} checks ({s['required_failed']} required check(s) not replicated); runs: "
-              f"{report['runs']['total']} ({', '.join(f'{k} {v}' for k, v in report['runs'].items() if k != 'total')}).",
-              f"{report['checks_skipped_budget']} check(s) need a larger budget than this sweep's "
-              f"{fmt(report['budget'])} env steps (action repeat {', '.join(map(str, report['action_repeat']))}) "
-              "and are not shown."]
+    runs = ", ".join(f"{k} {v}" for k, v in report["runs"].items() if k != "total" and v)
+    failed = f" ({s['required_failed']} required not replicated)" if s["required_failed"] else ""
+    blocks = [(f"**{s['replicated']} replicated, {s['not_replicated']} not replicated, {s['inconclusive']} "
+               f"inconclusive** of {s['checks']} checks{failed}" if s["checks"] else "**No check applies to this "
+               "sweep**") + f"; runs: {report['runs']['total']}" + (f" ({runs})." if runs else ".")]
+    if report["checks_skipped_budget"]:
+        blocks.append(f"{report['checks_skipped_budget']} check{'s' if report['checks_skipped_budget'] != 1 else ''} "
+                      f"need a larger budget than this sweep's {fmt(report['budget'])} env steps (action repeat "
+                      f"{', '.join(map(str, report['action_repeat']))}) and are not shown.")
     if report["tier"] == "ci":
         blocks.append("The `ci` tier is ours, reduced to fit 2 CPU cores: its expected numbers are measured by us "
                       "(see each source), not the paper's, and its verdicts are not replications of the paper.")
@@ -214,8 +217,9 @@ def task_sections(report: dict, charts: dict[str, str]) -> list[Section]:
             blocks.append(Table(["arm", "env steps", "seeds", "mean", "std"],
                                 [[q["arm"], fmt(q["env_steps"]), str(q["seeds"]), f"{q['mean']:.3g}", f"{q['std']:.3g}"]
                                  for q in bias]))
-        bad = [f"{r['arm']}/seed_{r['seed']}: {r['status']} at {r['env_steps']} env steps: {r['reason']}"
-               for r in report["run_list"] if r["task"] == task and r["status"] in ("failed", "diverged", "running")]
+        bad = [f"{r['arm']}/seed_{r['seed']}: " + r.get("state", f"{r['status']} at {r['env_steps']} env steps: "
+                                                              f"{r['reason']}")
+               for r in report["run_list"] if r["task"] == task and r["status"] != "ok"]
         bad += [f"{m['arm']}/seed_{m['seed']}: missing (asked for, never written)"
                 for m in report.get("missing_runs", []) if m["task"] == task]
         if bad:

@@ -19,7 +19,7 @@ import numpy as np
 
 import protocols
 from protocols.settings import RunSettings
-from harness import provenance
+from harness import locks, provenance
 from reports import checks as C
 from reports import calibration, figures, records, render, stats, suite, variants, versions
 from reports.rrd import write_rrd
@@ -34,10 +34,19 @@ class Run:
     manifest: dict
     done: dict | None
     evals: list[dict] = field(default_factory=list)
+    logged_steps: int = 0
+    """The last env step train.csv logged: how far an unfinished run got, evaluated or not."""
+    checkpoint: bool = False
+    lock: dict | None = None
+    """The live holder of the run's lock (pid, host, started), or None."""
 
     @property
     def status(self) -> str:
-        return "running" if self.done is None else self.done.get("status", "failed")
+        """ok | diverged | failed from done.json; without one, running while a live process holds
+        the run's lock, else interrupted (resumable where a checkpoint was kept)."""
+        if self.done is not None:
+            return self.done.get("status", "failed")
+        return "running" if self.lock is not None else "interrupted"
 
     @property
     def budget(self) -> int:
@@ -47,7 +56,19 @@ class Run:
     def reached(self) -> int:
         if self.done is not None:
             return int(self.done.get("env_steps", 0))
-        return int(self.evals[-1]["env_steps"]) if self.evals else 0
+        return max(int(self.evals[-1]["env_steps"]) if self.evals else 0, self.logged_steps)
+
+    def state(self) -> str:
+        """What the run is, in words: 'interrupted at 549 env steps, checkpoint kept (resume
+        continues it)', 'running (pid 41 on host since ...)', 'failed at ...: reason'."""
+        where = f"at {self.reached} env steps"
+        if self.status == "running":
+            return f"running {where} (pid {self.lock.get('pid')} on {self.lock.get('host')} since {self.lock.get('started')})"
+        if self.status == "interrupted":
+            return f"interrupted {where}, " + ("checkpoint kept (--resume continues it)" if self.checkpoint
+                                                else "no checkpoint (--resume starts it over)")
+        reason = (self.done or {}).get("reason", "")
+        return f"{self.status} {where}" + (f": {reason}" if reason else "")
 
     def curve(self, column: str = "return_mean") -> list[tuple[float, float]]:
         return [(float(r["env_steps"]), float(r.get(column) or "nan")) for r in self.evals]
@@ -60,11 +81,40 @@ def read_csv(path: Path) -> list[dict]:
         return [r for r in csv.DictReader(f) if r.get("env_steps")]
 
 
+def _last_logged(d: Path) -> int:
+    """The last env_steps train.csv logged (0 when none): read from its tail, as a long run's
+    log is long."""
+    path = d / "train.csv"
+    try:
+        with path.open("rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            tail = f.read().decode("utf-8", "replace").splitlines()
+        with path.open() as f:
+            header = f.readline().strip().split(",")
+    except OSError:
+        return 0
+    if "env_steps" not in header:
+        return 0
+    col = header.index("env_steps")
+    for line in reversed(tail[1:] if len(tail) > 1 else []):
+        cells = line.split(",")
+        if len(cells) == len(header):
+            try:
+                return int(float(cells[col]))
+            except ValueError:
+                continue
+    return 0
+
+
 def collect(tier_dir: Path) -> list[Run]:
     runs = []
     for d in records.run_dirs(tier_dir):
         m, done, evals = records.read_run(d)
-        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, evals))
+        unfinished = done is None
+        runs.append(Run(m["arm"], m["task"], int(m["seed"]), d, m, done, evals,
+                        _last_logged(d) if unfinished else 0, (d / "checkpoint.pt").exists(),
+                        locks.holder(d) if unfinished else None))
     return runs
 
 
@@ -379,7 +429,8 @@ def build(tier_dir: Path) -> dict:
         "runs": {"total": len(runs), **statuses, "missing": len(missing)},
         "run_list": [{"arm": r.arm, "task": r.task, "seed": r.seed, "status": r.status,
                       "env_steps": r.reached, "wall_s": (r.done or {}).get("wall_s"),
-                      "reason": (r.done or {}).get("reason", "")} for r in runs],
+                      "reason": (r.done or {}).get("reason", ""), "checkpoint": r.checkpoint,
+                      "state": r.state()} for r in runs],
         "missing_runs": missing,
         "checks_skipped_budget": skipped,
         "q_bias": _q_bias(runs),
@@ -499,7 +550,8 @@ def summary_line(report: dict, where: str, sweep: str | None = None) -> str:
     s = report["summary"]
     sweep = sweep or f"{report['paper']}/{report['tier']}"
     text = (f"{sweep}: {s['replicated']} replicated, {s['not_replicated']} not "
-            f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks")
+            f"replicated, {s['inconclusive']} inconclusive of {s['checks']} checks" if s["checks"] else
+            f"{sweep}: no check applies to these runs")
     if report.get("suite"):
         text += "; suite: " + "; ".join(suite.line(r) for r in report["suite"])
     return f"{text}; {where}"

@@ -248,3 +248,48 @@ def test_nightly_runs_each_papers_ci_tier_as_well(tmp_path, monkeypatch, capsys)
     assert calls == [("drqv2", "ci"), ("drqv2", "nightly")]
     rows = history.read_history(tmp_path / "history.csv")
     assert {r["tier"] for r in rows} == {"ci", "nightly"}
+
+
+def test_the_report_says_what_each_run_is(tmp_path):
+    """Issue 28, item 4: no done.json and no live lock is *interrupted* (at the frames train.csv
+    logged, with or without a checkpoint), a live lock is *running*; rows never print nan or an
+    infinite interval, and no sentence counts zero things."""
+    import json
+    import os
+    import socket
+
+    from tests.helpers import write_run
+
+    root = tmp_path
+    write_run(root, "drqv2", "nightly", "drqv2", "cartpole_balance", 0, [(0, 10.0), (20_000, 500.0)], "ok",
+              budget=20_000)
+    stopped = write_run(root, "drqv2", "nightly", "drqv2", "cartpole_balance", 1, [(0, 10.0)], "running",
+                        budget=20_000) / "drqv2" / "cartpole_balance" / "seed_1"
+    (stopped / "train.csv").write_text("env_steps,loss\n500,1.0\n549,0.9\n")
+    (stopped / "checkpoint.pt").write_bytes(b"x")
+    live = write_run(root, "drqv2", "nightly", "drqv2", "cartpole_balance", 2, [(0, 10.0)], "running",
+                     budget=20_000) / "drqv2" / "cartpole_balance" / "seed_2"
+    (live / ".lock").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "started": "now"}))
+    tier = root / "drqv2" / "nightly"
+    report = rep.write(tier)
+    runs = {r["seed"]: r for r in report["run_list"]}
+    assert runs[1]["status"] == "interrupted" and runs[1]["env_steps"] == 549 and runs[1]["checkpoint"]
+    assert runs[1]["state"] == "interrupted at 549 env steps, checkpoint kept (--resume continues it)"
+    assert runs[2]["status"] == "running" and f"pid {os.getpid()}" in runs[2]["state"]
+    assert report["runs"]["interrupted"] == 1 and report["runs"]["running"] == 1
+    md = (tier / "report.md").read_text()
+    assert "seed_1: interrupted at 549 env steps, checkpoint kept" in md
+    import re
+
+    assert not re.search(r"\bnan\b", md) and "[-inf" not in md and "inf]" not in md
+    body = md.split("\n", 1)[1]  # the first line is the contract's, for scripts: "0 replicated / 0 checks"
+    assert "0 check" not in body and "0 required" not in body and "**No check applies to this sweep**" in body
+
+
+def test_a_value_without_an_interval_says_why():
+    from reports import checks as C
+
+    one = C.value_check([63.2], 987.4, (962.4, 1012.4))
+    assert C.display(one) == "63.2 (1 seed: no interval)"
+    none = C.value_check([], 987.4, (962.4, 1012.4))
+    assert "nan" not in C.display(none) and C.display(none).startswith("no value")
