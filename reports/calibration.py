@@ -174,7 +174,9 @@ def steps_rates(truth_median: float, n: int, reps: int, rng: np.random.Generator
 def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generator, holm: bool = True) -> float:
     """No true change: how often one night of a paper (``tasks`` rows, n seeds each side) flags a
     regression, through history.compare (Welch + Holm), or per row at 5% without Holm."""
-    from reports import history  # history reads reports, which read this module    flagged = 0
+    from reports import history  # history reads reports, which read this module
+
+    flagged = 0
     for _ in range(reps):
         new, old = [], {}
         for t in range(tasks):

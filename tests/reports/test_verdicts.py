@@ -235,3 +235,14 @@ def test_the_stated_detectable_drop_is_flagged_80_percent_of_the_time(rows):
     half = np.mean([night(stated / 2)[0]["change"] == "regression" for _ in range(250)])
     assert 0.70 <= hit <= 0.97, (hit, half)
     assert half < 0.6, half
+
+
+def test_the_false_regression_rate_runs_the_real_comparison():
+    """reports.calibration.false_regression_rate (the bench's figure) on a few nights: Holm keeps
+    any false alarm rare, one test per row at 5% raises it."""
+    from reports import calibration as K
+
+    rng = np.random.default_rng(3)
+    holm = K.false_regression_rate(8, 3, 150, rng)
+    per_row = K.false_regression_rate(8, 3, 150, rng, holm=False)
+    assert holm <= 0.08 and per_row > holm
