@@ -359,6 +359,25 @@ def ratio_check(a_samples: ArrayLike, b_samples: ArrayLike, expected_ratio: floa
     return _judge(est, iv, accounts, (int(a.size), int(b.size)), min_seeds)
 
 
+def steps_ratio_check(a: list[tuple[float, bool]], b: list[tuple[float, bool]], expected_ratio: float,
+                      band: tuple[float, float], threshold: float | None, names: tuple[str, str] = ("A", "B"),
+                      min_seeds: int = 2, account_a: SeedAccount | None = None,
+                      account_b: SeedAccount | None = None) -> CheckResult:
+    """Data efficiency: mean steps-to-threshold of arm A over arm B, from (steps, censored) per
+    seed. A run that never crossed counts at its budget, never dropped, which makes the ratio
+    only a bound: inconclusive then, saying which way."""
+    res = ratio_check([t for t, _ in a], [t for t, _ in b], expected_ratio, band, names, min_seeds,
+                      account_a, account_b)
+    ca, cb = sum(c for _, c in a), sum(c for _, c in b)
+    if (ca or cb) and res.verdict != INCONCLUSIVE:
+        which = "; ".join(f"{k} of {n} {arm} runs" for k, n, arm in ((ca, len(a), names[0]), (cb, len(b), names[1])) if k)
+        bound = "a lower bound on" if not cb else "an upper bound on" if not ca else "no bound on"
+        reason = (f"{which} never reached {_fmt(threshold)} and count at the budget, so the ratio "
+                  f"{_fmt(res.value)} is {bound} the true one (paper {_fmt(expected_ratio)})")
+        res = replace(res, verdict=INCONCLUSIVE, reason=reason)
+    return res
+
+
 def ordering_check(a_samples: ArrayLike, b_samples: ArrayLike, names: tuple[str, str] = ("A", "B"),
                    min_seeds: int = 2, account_a: SeedAccount | None = None, account_b: SeedAccount | None = None,
                    seed: int = 0) -> CheckResult:

@@ -12,7 +12,7 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -330,23 +330,8 @@ def evaluate_check(check: protocols.Check, runs: list[Run], asked: dict[tuple[st
         return C.steps_to_threshold_check([t for t, _ in a], [c for _, c in a], reference(check.expected),
                                           check.band, check.budget, check.min_seeds, acc_a, check.statistic)
     b, acc_b = _read_arm(runs, check.other_arm, check.task, seeds_b, 0, crossing)
-    return _steps_ratio(check, a, b, acc_a, acc_b)
-
-
-def _steps_ratio(check: protocols.Check, a: list, b: list, acc_a: C.SeedAccount, acc_b: C.SeedAccount) -> C.CheckResult:
-    """Data efficiency: mean steps-to-threshold of ``arm`` over ``other_arm``. A run that never
-    crossed counts at the check's budget, never dropped, which makes the ratio only a bound:
-    inconclusive then."""
-    res = C.ratio_check([t for t, _ in a], [t for t, _ in b], check.expected.value, check.band,
-                        (check.arm, check.other_arm), check.min_seeds, acc_a, acc_b)
-    ca, cb = sum(c for _, c in a), sum(c for _, c in b)
-    if (ca or cb) and res.verdict != C.INCONCLUSIVE:
-        which = "; ".join(f"{k} of {n} {arm} runs" for k, n, arm in ((ca, len(a), check.arm), (cb, len(b), check.other_arm)) if k)
-        bound = "a lower bound on" if not cb else "an upper bound on" if not ca else "no bound on"
-        reason = (f"{which} never reached {_fmt(check.threshold)} and count at the budget, so the ratio "
-                  f"{_fmt(res.value)} is {bound} the true one (paper {_fmt(check.expected.value)})")
-        res = replace(res, verdict=C.INCONCLUSIVE, reason=reason)
-    return res
+    return C.steps_ratio_check(a, b, check.expected.value, check.band, check.threshold,
+                               (check.arm, check.other_arm), check.min_seeds, acc_a, acc_b)
 
 
 def _row(check: protocols.Check, res: C.CheckResult) -> dict:

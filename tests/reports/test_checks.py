@@ -239,3 +239,16 @@ def test_results_are_deterministic() -> None:
     samples = np.random.default_rng(0).normal(95, 8, size=7)
     assert value(samples) == value(samples)
     assert checks.ordering_check(samples, samples - 1) == checks.ordering_check(samples, samples - 1)
+
+
+def test_a_censored_steps_ratio_is_only_a_bound():
+    """SAC steps over REDQ steps with one SAC run that never crossed (counted at its budget): the
+    interval alone would decide, but the true ratio is only bounded below, so inconclusive."""
+    sac = [(900.0, False), (950.0, False), (1000.0, True)]
+    redq = [(110.0, False), (120.0, False), (115.0, False)]
+    res = checks.steps_ratio_check(sac, redq, 8.0, (4.0, 12.0), 3500, names=("sac", "redq"))
+    plain = checks.ratio_check([t for t, _ in sac], [t for t, _ in redq], 8.0, (4.0, 12.0), names=("sac", "redq"))
+    assert plain.verdict == "replicated" and res.verdict == "inconclusive"
+    assert "1 of 3 sac runs never reached 3500" in res.reason and "a lower bound on" in res.reason
+    both = checks.steps_ratio_check(sac, [(110.0, True)] + redq[1:], 8.0, (4.0, 12.0), 3500, names=("sac", "redq"))
+    assert "no bound on" in both.reason or both.verdict == "inconclusive"
