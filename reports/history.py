@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import sys
 from collections import defaultdict
 from pathlib import Path
 
+from harness import records
 from reports import inference as I
 from reports import report as rep
 
@@ -99,13 +101,12 @@ def append_history(path: Path, tier_dir: Path, report: dict) -> list[dict]:
 
 
 def _rewrite(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_suffix(".tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=HISTORY_COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k) or "" for k in HISTORY_COLUMNS})
-    tmp.replace(path)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=HISTORY_COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k) or "" for k in HISTORY_COLUMNS})
+    records.write_text_atomic(path, buf.getvalue())
 
 
 def read_history(path: Path) -> list[dict]:

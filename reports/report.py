@@ -136,9 +136,7 @@ def record_request(tier_dir: Path, arms, tasks, seeds, budget: int) -> None:
     requests.append({"arms": sorted(arms), "tasks": sorted(tasks), "seeds": sorted(int(s) for s in seeds),
                      "budget": int(budget), "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     tier_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"requests": requests}, indent=1) + "\n")
-    tmp.replace(path)
+    records.write_text_atomic(path, json.dumps({"requests": requests}, indent=1) + "\n")
 
 
 def read_requests(tier_dir: Path) -> list[dict]:
