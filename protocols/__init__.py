@@ -178,9 +178,6 @@ class Protocol:
     name: str
     title: str
     citation: str
-    trainer: str
-    agent: str
-    env: str
     base: Settings
     presets: dict[str, dict]
     tasks: dict[str, Task]
@@ -360,6 +357,9 @@ def load(path: str | Path) -> Protocol:
     data, extra_checks, raw_bytes = _read(path)
     r = _Reader(name, data)
     paper = r.sub("paper")
+    for gone in ("trainer", "agent", "env"):
+        if gone in data.get("paper", {}):
+            paper.fail(gone, "no longer read: the paper's module (replications/) builds its trainer, agent and env")
     base = r.sub("settings")
     settings = Settings(**{s: dict(base.get(s, dict, {})) for s in SECTIONS})
     base.sub("run", {}).check_run()
@@ -374,8 +374,7 @@ def load(path: str | Path) -> Protocol:
     gate = _synthetic_gate(r.sub("synthetic_gate"), arms, tiers) if "synthetic_gate" in data else None
     return Protocol(
         name=paper.get("name", str), title=paper.get("title", str), citation=paper.get("citation", str),
-        trainer=paper.get("trainer", str, "offpolicy"), agent=paper.get("agent", str),
-        env=paper.get("env", str), base=settings, presets=presets, tasks=tasks, arms=arms,
+        base=settings, presets=presets, tasks=tasks, arms=arms,
         tiers=tiers, checks=checks, substitutions=tuple(t for t, _ in subs),
         path=path, sha256=hashlib.sha256(raw_bytes).hexdigest()[:16],
         band_rule=paper.get("band_rule", str, ""), substitution_tasks=tuple(only for _, only in subs),

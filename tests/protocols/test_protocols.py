@@ -137,3 +137,14 @@ def test_the_synthetic_gate_resolves_after_the_ci_tier():
     assert s.env["action_repeat"] == 1 and s.env["render_size"] == 38  # its own, then the ci tier's crop
     assert s.agent["hidden_dim"] == 128 and s.agent["batch_size"] == 32 and s.agent["augmentations"] == ["crop"]
     assert p.synthetic_gate.check("rad").metric == "return@1500"
+
+
+def test_paper_fields_nothing_reads_are_refused(tmp_path):
+    """[paper] trainer, agent and env were required and never read (issue 29): a protocol that
+    still sets one is told so, in one line, rather than trusted to mean something."""
+    import protocols
+
+    text = protocols.load_paper("redq").path.read_text().replace('[paper]\n', '[paper]\nagent = "sac"\n', 1)
+    (tmp_path / "redq.toml").write_text(text)
+    with pytest.raises(protocols.ProtocolError, match=r"paper\.agent: no longer read"):
+        protocols.load(tmp_path / "redq.toml")
