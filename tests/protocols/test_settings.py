@@ -15,6 +15,7 @@ import protocols
 from protocols import ProtocolError
 from protocols.settings import RunSettings, RunSettingsError
 from replications import PAPERS
+from tests.protocols import pins
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -27,33 +28,21 @@ def test_every_field_has_one_default_and_a_docstring():
 
 
 def test_resolved_settings_hashes_are_those_recorded_before_the_move():
-    recorded = json.loads((DATA / "settings_hashes.json").read_text())
-    now = {}
-    for name, paper in PAPERS.items():
-        proto = paper.protocol()
-        for tier in proto.tiers:
-            for arm in proto.arms:
-                for task in proto.tasks:
-                    s = proto.resolve(tier, arm, task).as_dict()
-                    now[f"{name}/{tier}/{arm}/{task}"] = protocols.settings_hash({"settings": s})
-                    s2 = protocols.Settings(**s).merged(paper.learning_disabled).as_dict()
-                    if s2["run"].get("seed_frames") == "budget":
-                        s2["run"]["seed_frames"] = 123456
-                    now[f"{name}/{tier}/{arm}/{task}/lr0@123456"] = protocols.settings_hash(
-                        {"settings": s2, "control": "lr0"})
-    assert now == recorded
+    """Each recorded run's settings hash is unchanged; runs added since (a new paper, arm or task)
+    are not in the record and do not break it (`python -m tests.protocols.pins` rewrites it
+    where a change is meant)."""
+    _compare(json.loads((DATA / "settings_hashes.json").read_text()), pins.settings_hashes())
 
 
 def test_plan_figures_are_those_recorded_before_the_move(tmp_path):
-    from harness import sweep
+    _compare(json.loads((DATA / "plan_figures.json").read_text()), pins.plan_figures(tmp_path))
 
-    recorded = json.loads((DATA / "plan_figures.json").read_text())
-    now = {}
-    for name, paper in PAPERS.items():
-        for tier in paper.protocol().tiers:
-            _, runs = sweep.plan(paper, tier, str(tmp_path), seeds=(0,))
-            now.update({r.spec.key: [r.updates, r.replay_bytes, r.agent_steps, r.action_repeat] for r in runs})
-    assert now == recorded
+
+def _compare(recorded: dict, now: dict) -> None:
+    gone = sorted(set(recorded) - set(now))
+    assert not gone, f"recorded runs no protocol plans any more (rewrite the record if meant): {gone[:5]}"
+    changed = {k: (recorded[k], now[k]) for k in recorded if now[k] != recorded[k]}
+    assert not changed, f"{len(changed)} recorded runs changed: {dict(list(changed.items())[:5])}"
 
 
 def test_a_runs_plan_figures_do_not_depend_on_its_seed(tmp_path):
