@@ -51,6 +51,12 @@ class ReplayConfig:
     transitions left in the episode. Note that with n > 1 and False, a transition within n - 1
     steps of a *termination* is never drawn either, as in the official buffer (DMC episodes
     never terminate)."""
+    open_episode: bool = True
+    """Whether the episode being collected is drawn from while it is written. True: every stored
+    transition is a candidate at once, as DrQ's, RAD's and REDQ's ring buffers hold it
+    (denisyarats/drq and MishaLaskin/rad ``ReplayBuffer.sample`` draw up to the write index).
+    False [the official DrQ-v2 buffer]: only episodes that have ended, as facebookresearch/drqv2
+    ``replay_buffer.py`` writes an episode to the loader's store at its last time step."""
 
 
 def replay_bytes(cfg: ReplayConfig) -> int:
@@ -124,6 +130,8 @@ class Replay:
         oldest = max(0, self.total - cap)
         lo = oldest + (k - 1 if self.total > cap else 0)
         hi = self.total - n  # slots t..t+n must exist
+        if not self.cfg.open_episode and self._open:
+            hi = min(hi, self._start)  # the episode being written is not drawn from yet
         return lo, hi
 
     def _startable(self, cand: torch.Tensor) -> torch.Tensor:
@@ -139,7 +147,8 @@ class Replay:
     def sample_indices(self, batch_size: int) -> torch.Tensor:
         lo, hi = self._candidates()
         if hi <= lo:
-            raise ValueError(f"replay holds too few transitions to sample ({len(self)} slots)")
+            what = "" if self.cfg.open_episode else ", none in an episode that has ended (open_episode=False)"
+            raise ValueError(f"replay holds too few transitions to sample ({len(self)} slots{what})")
         out = torch.empty(0, dtype=torch.int64)
         while out.numel() < batch_size:  # rejection of slots that cannot start (about n in 500)
             cand = torch.randint(lo, hi, (2 * batch_size,), generator=self.generator)

@@ -67,6 +67,11 @@ class RunSettings:
     """Transitions the replay keeps (never more than the budget can fill)."""
     replay_short_tails: bool = False
     """:class:`agents.replay.ReplayConfig` ``short_tails`` (False: the official sampling)."""
+    replay_open_episode: bool = True
+    """:class:`agents.replay.ReplayConfig` ``open_episode``: True draws from the episode being
+    collected as it is written (DrQ's, RAD's, REDQ's and DroQ's ring buffers); False only from
+    episodes that have ended (DrQ-v2's ``replay_buffer.py``). Set only where a protocol wants
+    False, so adding this field changed no settings hash."""
     num_collectors: int = 3
     """Parallel collector processes (DroQ's driving tasks)."""
     utd_schedule: tuple[tuple[int, int], ...] | None = None

@@ -42,7 +42,8 @@ def replay_config(spec: RunSpec, env_cfg: DMCConfig) -> ReplayConfig:
     episodes once their transitions pass ``replay_buffer_size``); the ring needs one slot more
     per episode (125 agent steps on reach_duplo, 1000 / action repeat on the suite). No more
     than the budget can ever fill. ``run.replay_short_tails``: :class:`ReplayConfig`'s
-    ``short_tails`` (default False, the official sampling)."""
+    ``short_tails`` (default False, the official sampling); ``run.replay_open_episode`` its
+    ``open_episode`` (False in DrQ-v2's protocol: the official buffer samples ended episodes only)."""
     run = RunSettings.of(spec.settings)
     ar = env_cfg.action_repeat
     capacity = run.replay_capacity(agent_steps_for(spec.budget, ar), _episode_agent_steps(env_cfg))
@@ -50,7 +51,7 @@ def replay_config(spec: RunSpec, env_cfg: DMCConfig) -> ReplayConfig:
     return ReplayConfig(capacity=capacity, obs_shape=(3, size, size) if env_cfg.pixels else (0,),
                         action_dim=0, frame_stack=env_cfg.frame_stack if env_cfg.pixels else 1,
                         n_step=run.n_step, discount=run.discount, pixels=env_cfg.pixels,
-                        short_tails=run.replay_short_tails)
+                        short_tails=run.replay_short_tails, open_episode=run.replay_open_episode)
 
 
 def dmc_trainer(spec: RunSpec, make_agent) -> OffPolicyTrainer:

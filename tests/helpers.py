@@ -8,11 +8,15 @@ from pathlib import Path
 import protocols
 from harness.runner import RunSpec
 
+# the toy runs update from agent step 100, inside the first 125-step episode, where DrQ-v2's official
+# buffer has no ended episode to draw from (protocols/drqv2.toml replay_open_episode = false); these
+# tests are about the harness, so they draw from the open episode (tests/harness/test_official_pixel_loop.py
+# pins the official rule)
 TINY = {
     "env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False},
     "agent": {"batch_size": 16, "hidden_dim": 32, "feature_dim": 16, "num_expl_steps": 50, "filters": 8},
     "run": {"seed_frames": 800, "eval_every_frames": 1000, "eval_episodes": 1, "checkpoint_every_frames": 1000,
-            "train_log_every_frames": 500},
+            "train_log_every_frames": 500, "replay_open_episode": True},
 }
 
 

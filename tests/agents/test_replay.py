@@ -119,6 +119,29 @@ def test_starts_need_n_transitions_left_in_their_episode_as_the_official_buffer(
     assert tails == {0, 1, 2, 4, 5, 6, 8, 9}
 
 
+def test_open_episode_false_draws_only_from_episodes_that_have_ended():
+    """facebookresearch/drqv2 replay_buffer.py: an episode reaches the loader's store at its last
+    time step, so the one being collected is never drawn. True (DrQ's and RAD's ring buffers)
+    draws it as it is written."""
+    def starts(open_episode):
+        r = Replay(ReplayConfig(capacity=100, obs_shape=(1, 2, 2), action_dim=1, n_step=2, discount=0.5,
+                                pixels=True, open_episode=open_episode), seed=0)
+        fill(r, [(0, 3, False)])  # slots 0-3, ended
+        r.start_episode(frame(10))  # slots 4-7, being written
+        for t in range(3):
+            r.add(np.array([10 + t], np.float32), reward=1.0, next_obs=frame(11 + t), terminated=False, truncated=False)
+        return r
+
+    assert set(starts(False).sample_indices(2000).tolist()) == {0, 1}
+    assert set(starts(True).sample_indices(2000).tolist()) == {0, 1, 4, 5}
+    r = Replay(ReplayConfig(capacity=100, obs_shape=(1, 2, 2), action_dim=1, open_episode=False, pixels=True), seed=0)
+    r.start_episode(frame(0))
+    r.add(np.array([0.0], np.float32), reward=1.0, next_obs=frame(1), terminated=False, truncated=False)
+    with pytest.raises(ValueError, match="none in an episode that has ended") as err:
+        r.sample_indices(4)
+    assert "\n" not in str(err.value)
+
+
 def test_no_episode_long_enough_for_n_steps_is_a_one_line_error():
     r = make(n_step=3)
     fill(r, [(0, 2, False), (10, 2, False)])

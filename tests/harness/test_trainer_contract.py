@@ -19,10 +19,14 @@ from harness.runner import Interrupted, RunSpec, execute
 from replications import PAPERS
 from tests.helpers import interrupting
 
+# the toy runs update from agent step 100, inside the first 125-step episode, where DrQ-v2's official
+# buffer has no ended episode to draw from (protocols/drqv2.toml replay_open_episode = false); these
+# tests are about the harness, so they draw from the open episode (tests/harness/test_official_pixel_loop.py
+# pins the official rule)
 PIXEL = {"env": {"image_size": 24, "action_repeat": 8, "shadow_size": 256, "shadows": False},
          "agent": {"batch_size": 8, "hidden_dim": 16, "feature_dim": 8, "filters": 4},
          "run": {"seed_frames": 800, "eval_every_frames": 1000, "eval_episodes": 1,
-                 "checkpoint_every_frames": 1000, "train_log_every_frames": 500}}
+                 "checkpoint_every_frames": 1000, "train_log_every_frames": 500, "replay_open_episode": True}}
 STATE = {"agent": {"hidden": 16, "batch_size": 16},
          "run": {"seed_frames": 100, "random_steps": 100, "eval_every_frames": 200, "eval_episodes": 1,
                  "checkpoint_every_frames": 200, "train_log_every_frames": 100, "replay_size": 2000}}

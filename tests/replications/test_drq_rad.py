@@ -13,8 +13,12 @@ import replications
 from harness.runner import RunSpec, execute
 from reports import checks as C
 
+# the toy runs update from agent step 100, inside the first 125-step episode, where DrQ-v2's official
+# buffer has no ended episode to draw from (protocols/drqv2.toml replay_open_episode = false); these
+# tests are about the harness, so they draw from the open episode (tests/harness/test_official_pixel_loop.py
+# pins the official rule)
 TINY_RUN = {"seed_frames": 800, "random_steps": 50, "eval_every_frames": 1000, "eval_episodes": 1,
-            "checkpoint_every_frames": 1000, "train_log_every_frames": 500}
+            "checkpoint_every_frames": 1000, "train_log_every_frames": 500, "replay_open_episode": True}
 TINY_AGENT = {"batch_size": 8, "hidden_dim": 16, "feature_dim": 8, "filters": 4}
 
 
