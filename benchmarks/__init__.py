@@ -21,6 +21,7 @@ BENCHMARKS = {
     "gpu": "benchmarks.gpu",
     "ci-levers": "benchmarks.ci_levers",
     "gates": "benchmarks.gates",
+    "cli-latency": "benchmarks.cli_latency",
 }
 
 

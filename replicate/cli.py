@@ -7,20 +7,14 @@ import sys
 from pathlib import Path
 
 import protocols
-from benchmarks import BENCHMARKS, run_benchmark
-from envs.gl import GLMissing
-from harness import provenance
 from harness.malloc import keep_freed_memory
-from harness.runner import Interrupted
-from harness import locks
-from replicate import doctor, guard, nightly, paper_sweep
 from replicate.usage import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, HelpShown, Parser, UsageError,
                              resolve_device)
-from replications import PAPERS
-from reports import history
-from reports import report as rep
-from reports import versions
+from replications import NAMES
 
+# Only light modules above: ``replicate --help``, ``--version``, ``list`` and every ``COMMAND --help``
+# answer before torch, mujoco, scipy or rerun is imported (tests/replicate/test_fast_cli.py). Each
+# command imports what it runs, after its arguments are parsed.
 
 def cmd_report(argv: list[str]) -> int:
     p = Parser(prog="replicate report",
@@ -33,6 +27,12 @@ def cmd_report(argv: list[str]) -> int:
     p.add_argument("dir", help="a sweep root, or a PAPER or PAPER/TIER directory below it")
     p.add_argument("--against", help="compare with another sweep (regressions exit 1)")
     a = p.parse_args(argv)
+    from harness import locks
+    from replicate import guard
+    from reports import history
+    from reports import report as rep
+    from reports import versions
+
     root = Path(a.dir)
     if not root.exists():
         raise UsageError(f"{root}: no such directory")
@@ -62,8 +62,8 @@ def cmd_report(argv: list[str]) -> int:
 def cmd_list(argv: list[str]) -> int:
     Parser(prog="replicate list", description="List every paper with its arms, tiers (tasks, seeds, budget) and tasks.",
            examples=["replicate list"]).parse_args(argv)
-    for paper in sorted(PAPERS):
-        proto = PAPERS[paper].protocol()
+    for paper in sorted(NAMES):
+        proto = protocols.load_paper(paper)  # the protocol file alone: no paper module, no torch
         print(f"{paper}: {proto.title}")
         print(f"  arms:  {', '.join(proto.arms)}")
         for t in proto.tiers.values():
@@ -74,6 +74,8 @@ def cmd_list(argv: list[str]) -> int:
 
 
 def cmd_bench(argv: list[str]) -> int:
+    from benchmarks import BENCHMARKS, run_benchmark
+
     p = Parser(prog="replicate bench", description="Run one throughput benchmark; its figures go to stdout as JSON.",
                examples=["replicate bench drqv2-update", "replicate bench redq-update --device cuda"])
     p.add_argument("name", help=", ".join(sorted(BENCHMARKS)))
@@ -81,12 +83,26 @@ def cmd_bench(argv: list[str]) -> int:
     a = p.parse_args(argv)
     if a.name not in BENCHMARKS:
         raise UsageError(f"unknown benchmark {a.name!r} (known: {', '.join(sorted(BENCHMARKS))})")
+    from replications import PAPERS
+
     print(json.dumps(run_benchmark(a.name, device=resolve_device(a.device), papers=PAPERS), indent=2))
     return EXIT_OK
 
 
-COMMANDS = {"list": cmd_list, "report": cmd_report, "doctor": doctor.main, "bench": cmd_bench,
-            "nightly": nightly.main}
+def cmd_doctor(argv: list[str]) -> int:
+    from replicate import doctor
+
+    return doctor.main(argv)
+
+
+def cmd_nightly(argv: list[str]) -> int:
+    from replicate import nightly
+
+    return nightly.main(argv)
+
+
+COMMANDS = {"list": cmd_list, "report": cmd_report, "doctor": cmd_doctor, "bench": cmd_bench,
+            "nightly": cmd_nightly}
 
 
 HELP = """replicate: run a paper's replication protocol and report, check by check, whether its
@@ -114,15 +130,30 @@ stderr); 130 interrupted after the checkpoint was written."""
 
 
 def version() -> str:
+    from harness import provenance  # package metadata and git: no package is imported
+
     v = provenance.versions()
     return f"replicate-rl {v['replicate-rl']} (commit {provenance.git_commit()}; python {v['python']}, torch {v['torch']})"
+
+
+def _is_interrupted(e: BaseException) -> bool:
+    """A run's ``harness.runner.Interrupted`` (only a command that imported the runner raises one)."""
+    runner = sys.modules.get("harness.runner")
+    return runner is not None and isinstance(e, runner.Interrupted)
+
+
+def _one_line_errors() -> tuple[type[BaseException], ...]:
+    """Errors printed as one line: an invalid protocol, and no GL backend (``envs.gl``, looked up
+    only when an error is handled: a command that never imported it cannot raise it)."""
+    gl = sys.modules.get("envs.gl")
+    return (protocols.ProtocolError,) + ((gl.GLMissing,) if gl is not None else ())
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     keep_freed_memory()
     if not argv or argv[0] in ("-h", "--help"):
-        print(HELP.format(papers=", ".join(sorted(PAPERS))), file=sys.stdout if argv else sys.stderr)
+        print(HELP.format(papers=", ".join(sorted(NAMES))), file=sys.stdout if argv else sys.stderr)
         return EXIT_OK if argv else EXIT_USAGE
     if argv[0] in ("-V", "--version"):
         print(version())
@@ -131,19 +162,18 @@ def main(argv: list[str] | None = None) -> int:
         cmd, rest = argv[0], argv[1:]
         if cmd in COMMANDS:
             return COMMANDS[cmd](rest)
+        from replicate import paper_sweep
+
         return paper_sweep.cmd_paper(cmd, rest)
     except HelpShown as e:
         return e.status
     except UsageError as e:
         print(f"replicate: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    except Interrupted as e:
-        print(f"replicate: {e}", file=sys.stderr)
+    except KeyboardInterrupt as e:  # a run's Interrupted names its checkpoint and the resume command
+        print(f"replicate: {e if _is_interrupted(e) else 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except KeyboardInterrupt:
-        print("replicate: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (protocols.ProtocolError, GLMissing) as e:  # one line, never a traceback
+    except _one_line_errors() as e:  # one line, never a traceback
         what = "invalid protocol: " if isinstance(e, protocols.ProtocolError) else ""
         print(f"replicate: error: {what}{e}", file=sys.stderr)
         return EXIT_USAGE

@@ -9,8 +9,7 @@ from pathlib import Path
 
 from replicate import paper_sweep
 from replicate.usage import Parser, UsageError
-from replications import PAPERS
-from reports.history import append_history, compare, keyed, last_good_night, print_comparison, read_history
+from replications import NAMES
 
 
 def main(argv: list[str]) -> int:
@@ -22,16 +21,18 @@ def main(argv: list[str]) -> int:
                            "append a row per (arm, task) to the history CSV and compare with the last good night\n"
                            "(exit 1 on a regression or a required check that does not hold).",
                examples=["replicate nightly", "replicate nightly --papers drqv2 redq --tiers ci --out /data/nightly"])
-    p.add_argument("--papers", nargs="+", default=sorted(PAPERS))
+    p.add_argument("--papers", nargs="+", default=sorted(NAMES))
     p.add_argument("--tiers", nargs="+", default=["ci", "nightly"], choices=["ci", "nightly"])
     p.add_argument("--out", default="nightly")
     p.add_argument("--device", default="auto")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--history", default=None, help="history CSV (default: OUT/history.csv)")
     a = p.parse_args(argv)
-    unknown = [x for x in a.papers if x not in PAPERS]
+    from reports.history import append_history, compare, keyed, last_good_night, print_comparison, read_history
+
+    unknown = [x for x in a.papers if x not in NAMES]
     if unknown:
-        raise UsageError(f"unknown paper(s) {', '.join(unknown)} (known: {', '.join(sorted(PAPERS))})")
+        raise UsageError(f"unknown paper(s) {', '.join(unknown)} (known: {', '.join(sorted(NAMES))})")
     out = Path(a.out) / time.strftime("%Y-%m-%d")
     history = Path(a.history) if a.history else Path(a.out) / "history.csv"
     code = 0

@@ -6,18 +6,15 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
-from harness import estimate, locks, sweep
-from harness.backends import BackendOptions, BackendUnavailable, check_backend
-from harness.runner import RunError, prepare
-from protocols import variants
-from replicate import guard
 from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, no_duplicates, parse_seeds,
                              resolve_device)
-from replications import PAPERS
-from reports import report as rep
-from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
+from replications import NAMES
+
+# Light imports only above: ``replicate PAPER --help`` and bad arguments answer before torch is
+# imported; cmd_paper imports the harness once the arguments parse.
 
 
 def _paper_parser(paper: str) -> argparse.ArgumentParser:
@@ -60,10 +57,12 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
 
 
 def cmd_paper(paper: str, argv: list[str]) -> int:
-    if paper not in PAPERS:
-        raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(PAPERS))}; "
+    if paper not in NAMES:
+        raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(NAMES))}; "
                          "commands: list, report, doctor, bench, nightly)")
     a = _paper_parser(paper).parse_args(argv)
+    from harness import sweep
+
     try:
         budget = sweep.parse_budget(a.budget) if a.budget is not None else None
     except ValueError as e:
@@ -74,18 +73,51 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     check_out(a.out)
     if a.workers is not None and a.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    out = Path(a.out)
+    tier_dir = out / paper / a.tier
+    new_dirs = [d for d in (out, out / paper, tier_dir) if not d.exists()]
+    try:
+        return _locked(paper, argv, a, budget, seeds, out, tier_dir)
+    except UsageError:  # refused: leave no empty directory behind that the lock made
+        for d in reversed(new_dirs):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise
+
+
+def _locked(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:
+    from harness import locks
+
+    with ExitStack() as stack:
+        if not a.dry_run:
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+                (out / ".write-test").write_text("")
+                (out / ".write-test").unlink()
+            except OSError as e:
+                raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
+            try:  # a second sweep on this --out is refused now, before the plan and its estimate
+                stack.enter_context(locks.held(tier_dir))
+            except locks.Locked as e:
+                raise UsageError(str(e)) from None
+        return _plan_and_run(paper, argv, a, budget, seeds, out, tier_dir)
+
+
+def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:
+    """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
+    from harness import estimate, sweep
+    from harness.backends import BackendOptions, BackendUnavailable, check_backend
+    from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
+    from harness.runner import RunError
+    from protocols import variants
+    from replications import PAPERS
+
     device = resolve_device(a.device)
     if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
         os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"
     workers = a.workers or sweep.default_workers()
-    out = Path(a.out)
-    if not a.dry_run:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / ".write-test").write_text("")
-            (out / ".write-test").unlink()
-        except OSError as e:
-            raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
     try:
         variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
     except variants.VariantError as e:
@@ -104,19 +136,23 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         print(line, file=plan_out, flush=True)
     if a.dry_run:
         return EXIT_OK
-    tier_dir = out / paper / a.tier
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
     try:
         check_backend(a.backend, options)
-        with locks.held(tier_dir):
-            return _sweep(paper, argv, a, runs, tier_dir, workers, options)
-    except (BackendUnavailable, locks.Locked) as e:
+    except BackendUnavailable as e:
         raise UsageError(str(e)) from None
+    return _sweep(paper, argv, a, runs, tier_dir, workers, options)
 
 
-def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options: BackendOptions) -> int:
+def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options) -> int:
     """Under the sweep's lock: refuse mismatches, run, report (every exit says how to resume)."""
+    from harness import sweep
+    from harness.runner import RunError, prepare
+    from replicate import guard
+    from replications import PAPERS
+    from reports import report as rep
+
     for r in runs:  # refuse protocol mismatches before any run starts
         try:
             prepare(r.spec)

@@ -28,8 +28,8 @@ def test_top_level_help_has_a_description_and_examples(capsys):
 def test_every_command_answers_help_without_running(cmd, capsys, monkeypatch):
     ran = []
     monkeypatch.setattr(doctor, "render_rates", lambda b: ran.append(b) or {})
-    monkeypatch.setattr(cli, "run_benchmark", lambda *a, **k: ran.append("bench") or {})
-    monkeypatch.setattr(cli.rep, "write", lambda *a, **k: ran.append("report") or {})
+    monkeypatch.setattr("benchmarks.run_benchmark", lambda *a, **k: ran.append("bench") or {})
+    monkeypatch.setattr("reports.report.write", lambda *a, **k: ran.append("report") or {})
     assert cli.main([cmd, "--help"]) == 0
     out, err = capsys.readouterr()
     assert out.startswith(f"usage: replicate {cmd}"), out

@@ -101,8 +101,6 @@ def test_makespan_spreads_runs_over_workers():
 
 
 def test_a_real_start_prints_the_summary_before_any_run(fake_measure, monkeypatch, tmp_path, capsys):
-    from replicate import paper_sweep
-
     seen = []
 
     def fake_run(runs, *a, **k):
@@ -110,9 +108,9 @@ def test_a_real_start_prints_the_summary_before_any_run(fake_measure, monkeypatc
         return {r.spec.key: "ok" for r in runs}
 
     summary = {"replicated": 0, "not_replicated": 0, "inconclusive": 0, "checks": 0}
-    monkeypatch.setattr(paper_sweep.sweep, "run", fake_run)
-    monkeypatch.setattr(paper_sweep.rep, "write", lambda d: {"summary": summary})
-    monkeypatch.setattr(paper_sweep.rep, "failed", lambda report: False)
+    monkeypatch.setattr("harness.sweep.run", fake_run)
+    monkeypatch.setattr("reports.report.write", lambda d: {"summary": summary})
+    monkeypatch.setattr("reports.report.failed", lambda report: False)
     code = cli.main(["drqv2", "--tier", "ci", "--seeds", "0", "--budget", "4k", "--out", str(tmp_path)])
     assert code == 0 and len(seen) == 1
     assert "summary: 1 run(s)" in seen[0] and "estimate: about" in seen[0] and fake_measure
