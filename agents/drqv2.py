@@ -30,9 +30,11 @@ class DrQv2Config:
     feature_dim: int = 50
     """Width of the LayerNorm-tanh trunk after the encoder (humanoid: 100)."""
     hidden_dim: int = 1024
+    """Width of the hidden layers of the actor and of each critic head."""
     batch_size: int = 256
     """Per update (walker: 512)."""
     critic_target_tau: float = 0.01
+    """EMA rate of the target critic after each update."""
     update_every_steps: int = 2
     """One gradient step every this many agent steps."""
     num_expl_steps: int = 2000
@@ -40,6 +42,7 @@ class DrQv2Config:
     stddev_schedule: str = "linear(1.0,0.1,100000)"
     """Exploration std, a constant or linear(init,final,duration) in agent steps."""
     stddev_clip: float = 0.3
+    """Clip of the noise in the policy samples of the critic target and the actor loss."""
     aug_pad: int = 4
     """Random-shift padding in pixels (0 disables augmentation)."""
     filters: int = 32

@@ -61,6 +61,7 @@ class PixelSACConfig:
     target_entropy: float | None = None
     """Temperature target; None means -action_dim."""
     log_std_min: float = -10.0
+    """Lower bound of the policy's log std (see ``log_std_max``)."""
     log_std_max: float = 2.0
     """Bounds the policy's log std is squashed into (tanh rescaling, as both official codes)."""
     critic_target_tau: float = 0.01

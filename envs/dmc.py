@@ -45,13 +45,17 @@ class DMCConfig:
     task: str
     """DrQ-v2's task name, e.g. ``cartpole_swingup``, ``cup_catch``, ``humanoid_run``."""
     action_repeat: int = 2
+    """Physics control steps per agent step, the action held throughout (frames = agent steps x this)."""
     frame_stack: int = 3
+    """Consecutive frames stacked into one observation (channels = 3 x this)."""
     image_size: int = 84
+    """Side of the square observation in pixels."""
     render_size: int | None = None
     """Rendered size before any crop (RAD renders 100 and crops 84); None means image_size."""
     camera: int | None = None
     """None picks DrQ-v2's choice: 2 for quadruped, else 0."""
     pixels: bool = True
+    """Observations are rendered frames; False: the task's state vector."""
     shadow_size: int | None = None
     """Shadow map size in pixels; None keeps the model's (4096 in the suite)."""
     shadows: bool = True

@@ -6,6 +6,8 @@ import dataclasses
 import types
 import typing
 
+from protocols.settings import did_you_mean
+
 
 def config_from(cls, table: dict, **extra):
     """``cls(**table, **extra)``, refusing keys the config does not have, and values whose type
@@ -15,7 +17,9 @@ def config_from(cls, table: dict, **extra):
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(d) - names
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} setting(s): {', '.join(sorted(unknown))}")
+        first = sorted(unknown)[0]
+        raise ValueError(f"unknown {cls.__name__} setting(s): {', '.join(sorted(unknown))}"
+                         f"{did_you_mean(first, names - set(extra))}")
     check_types(cls, table)
     return cls(**d)
 

@@ -29,6 +29,12 @@ class Paper:
     ci_smoke_budget: int | None = None
     """Per-commit CI (``.ci/tiers``): None runs the full ci tier with its gates; a budget runs a
     smoke run of that many env steps while the nightly job runs the full ci tier."""
+    settings_configs: Callable[[RunSpec], dict[str, Any]] | None = None
+    """The typed config (a dataclass, or (dataclass, fields the harness fills itself)) that reads
+    each of a run's ``env`` and ``agent`` tables: its fields are the keys ``--set`` may change,
+    their defaults the values a protocol leaves unset and their docstrings what
+    ``--show-settings`` prints (``harness.settable``). None, or a section left out: only the keys
+    the protocol sets are known."""
 
     def protocol(self) -> protocols.Protocol:
         return protocols.load_paper(self.name)

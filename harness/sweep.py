@@ -10,12 +10,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
+from harness import settable
 from harness.backends import Job, Resources, finished, run_jobs
 from harness.paper import Paper
 from harness.progress import SweepProgress
 from harness.runner import RunError, RunSpec, agent_steps_for, execute
 from harness.trainer import Trainer
 from protocols import parse_budget  # noqa: F401  (the CLI's and tests' name for it)
+from protocols.variants import format_value
 
 def format_steps(n: int) -> str:
     for unit, size in (("M", 1_000_000), ("k", 1_000)):
@@ -45,13 +47,14 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
     sized; RunError names the first bad name or a run its paper refuses. With a ``variant``
     (``protocols.variants.Variant``), each arm's derived arm follows it, the delta applied last."""
     proto = paper.protocol()
-    _check_names(proto, tier, arms, tasks)
+    check_names(proto, tier, arms, tasks)
     t = proto.tiers[tier]
     n = len(arms or t.arms) * len(tasks or t.tasks) * len(seeds if seeds is not None else t.seeds)
     if n > MAX_RUNS:
         raise RunError(f"{n} runs asked for ({len(arms or t.arms)} arm(s) x {len(tasks or t.tasks)} task(s) x "
                        f"{len(seeds if seeds is not None else t.seeds)} seed(s)); one sweep plans at most {MAX_RUNS}")
     runs = []
+    base_specs: dict[tuple[str, str], RunSpec] = {}  # (base arm, task) -> a base run, for the no-op check
     arm_list = [(a, a, None) for a in arms or t.arms]
     if variant is not None:
         arm_list = [x for a, _, _ in arm_list for x in ((a, a, None), (variant.arm(a), a, variant))]
@@ -76,10 +79,29 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
                         raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None
                     raise RunError(f"{spec.key}: {e}") from None
                 runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"]))
+                if var is None:
+                    base_specs.setdefault((arm, task), spec)
+    if variant is not None:
+        _refuse_no_op(paper, variant, list(base_specs.values()))
     return proto, runs
 
 
-def _check_names(proto: protocols.Protocol, tier: str, arms: list[str] | None, tasks: list[str] | None) -> None:
+def _refuse_no_op(paper: Paper, variant, bases: list[RunSpec]) -> None:
+    """RunError for a changed key whose value is already every planned base run's: a derived arm
+    of it would repeat the base arm's runs under another name (issue 28, item 1)."""
+    for section, table in variant.delta.items():
+        for key, value in table.items():
+            seen = [(b, settable.base_value(paper, b, section, key)) for b in bases]
+            if not seen or not all(known and settable.same_value(v, value) for _, (known, v) in seen):
+                continue
+            arms = ", ".join(dict.fromkeys(b.arm for b, _ in seen))
+            where = next((src for src in reversed(variant.source) if src.startswith(f"--set {section}.{key}=")),
+                         "; ".join(variant.source))
+            raise RunError(f"{where}: {section}.{key} is already {format_value(seen[0][1][1])} in {arms} (the base value); "
+                           "a derived arm would repeat the base arm's runs")
+
+
+def check_names(proto: protocols.Protocol, tier: str, arms: list[str] | None, tasks: list[str] | None) -> None:
     if tier not in proto.tiers:
         raise RunError(f"{proto.name} has no tier {tier!r} (tiers: {', '.join(proto.tiers)})")
     for a in arms or []:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocols.settings import RunSettings, RunSettingsError
+from protocols.settings import RunSettings, RunSettingsError, did_you_mean
 
 PROTOCOL_DIR = Path(__file__).parent
 SECTIONS = ("env", "agent", "run")
@@ -272,7 +272,8 @@ class _Reader:
         """Refuse a ``run`` table key that is not a :class:`RunSettings` field, or a mistyped value."""
         for k in self.table:
             if k not in RunSettings.keys():
-                self.fail(k, f"unknown run setting (known: {', '.join(RunSettings.keys())})")
+                self.fail(k, f"unknown run setting{did_you_mean(k, RunSettings.keys())} "
+                             f"(known: {', '.join(RunSettings.keys())})")
         try:
             RunSettings.from_table(self.table)
         except RunSettingsError as e:

@@ -9,8 +9,15 @@ of its fields, naming the file and the key, as it does for the other tables.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 from dataclasses import dataclass
 from typing import Any
+
+
+def did_you_mean(name: str, known) -> str:
+    """``"; did you mean 'lr'?"`` naming the closest of ``known`` to a mistyped ``name``, or ``""``."""
+    close = difflib.get_close_matches(name, sorted(known), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 class RunSettingsError(ValueError):
@@ -90,7 +97,8 @@ class RunSettings:
     def from_table(cls, table: dict[str, Any]) -> "RunSettings":
         unknown = sorted(set(table) - set(cls.keys()))
         if unknown:
-            raise RunSettingsError(f"unknown run setting {unknown[0]!r} (known: {', '.join(cls.keys())})")
+            raise RunSettingsError(f"unknown run setting {unknown[0]!r}{did_you_mean(unknown[0], cls.keys())} "
+                                   f"(known: {', '.join(cls.keys())})")
         values = {}
         for f in dataclasses.fields(cls):
             if f.name in table:

@@ -49,6 +49,8 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
                         "named by the change (drqv2+lr=3e-4) beside its base arm")
     p.add_argument("--arm-file", help="a TOML file of [env]/[agent]/[run] changes: a derived arm named BASE+STEM")
+    p.add_argument("--show-settings", action="store_true",
+                   help="list every key --set can change (for --tier, --arms, --tasks) with its value and doc, and exit")
     p.add_argument("--plan-detail", action="store_true", help="list every run in the plan (default: a table "
                                                               "by arm and task when there are many)")
     p.add_argument("--no-estimate", action="store_true", help="skip the short measurement behind the wall-time "
@@ -61,6 +63,8 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(NAMES))}; "
                          "commands: list, report, doctor, bench, nightly)")
     a = _paper_parser(paper).parse_args(argv)
+    if a.show_settings:
+        return _show_settings(paper, a)
     from harness import sweep
 
     try:
@@ -85,6 +89,24 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
             except OSError:
                 pass
         raise
+
+
+def _show_settings(paper: str, a) -> int:
+    """``--show-settings``: the settable keys of the tier's runs, nothing planned or written."""
+    from harness import settable, sweep
+    from harness.runner import RunError
+    from replications import PAPERS
+
+    no_duplicates("--arms", a.arms)
+    no_duplicates("--tasks", a.tasks)
+    proto = PAPERS[paper].protocol()
+    try:
+        sweep.check_names(proto, a.tier, a.arms, a.tasks)
+    except RunError as e:
+        raise UsageError(str(e)) from None
+    for line in settable.describe(PAPERS[paper], proto, a.tier, a.arms, a.tasks):
+        print(line)
+    return EXIT_OK
 
 
 def _locked(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:

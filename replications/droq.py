@@ -285,4 +285,10 @@ def plan_figures(spec: RunSpec) -> dict:
     return {"updates": planned_updates(spec), "replay_bytes": rb}
 
 
-PAPER = Paper("droq", build_trainer, plan_figures, LEARNING_DISABLED)
+def settings_configs(spec: RunSpec) -> dict:
+    """The agent table is a SACConfig (on driving tasks ``utd`` belongs to the trainer's schedule);
+    the env table chooses the env (SUITE_KEYS) or, on driving tasks, is make_driving's keywords."""
+    return {"agent": (SACConfig, frozenset({"utd"}) if suite(spec) == "driving" else frozenset())}
+
+
+PAPER = Paper("droq", build_trainer, plan_figures, LEARNING_DISABLED, settings_configs=settings_configs)

@@ -12,7 +12,7 @@ from harness.configs import config_from
 from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
 from harness.runner import RunSpec
-from replications.pixel_dmc import dmc_plan_figures, dmc_trainer
+from replications.pixel_dmc import DMCConfig, dmc_plan_figures, dmc_trainer
 
 DDPG_ONLY = frozenset({"num_expl_steps", "stddev_schedule", "stddev_clip"})
 """DrQ-v2 agent settings with no meaning for SAC; the drqv2 ``sac`` arm inherits and drops them."""
@@ -42,4 +42,10 @@ def plan_figures(spec: RunSpec) -> dict:
 # gradient step can change the policy; the control skips them (seed phase = the whole budget).
 LEARNING_DISABLED = {"agent": {"lr": 0.0, "alpha_lr": 0.0}, "run": {"seed_frames": "budget"}}
 
-PAPER = Paper("drq", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=6000)
+def settings_configs(spec: RunSpec) -> dict[str, type]:
+    """The configs that read the env and agent tables."""
+    return {"env": DMCConfig, "agent": PixelSACConfig}
+
+
+PAPER = Paper("drq", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=6000,
+              settings_configs=settings_configs)

@@ -12,7 +12,7 @@ from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
 from harness.runner import RunSpec
 from replications import drq
-from replications.pixel_dmc import dmc_plan_figures, dmc_trainer, env_config, replay_config
+from replications.pixel_dmc import DMCConfig, dmc_plan_figures, dmc_trainer, env_config, replay_config
 
 __all__ = ["PAPER", "agent_config", "build_trainer", "env_config", "plan_figures", "replay_config"]
 
@@ -39,4 +39,10 @@ def plan_figures(spec: RunSpec) -> dict:
 # so the control also skips them (seed phase = the whole budget) and costs little beyond env steps.
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
 
-PAPER = Paper("drqv2", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=12000)
+def settings_configs(spec: RunSpec) -> dict[str, type]:
+    """The configs that read the env and agent tables (the ``sac`` arm: DrQ's agent)."""
+    return drq.settings_configs(spec) if spec.learner == "drq" else {"env": DMCConfig, "agent": DrQv2Config}
+
+
+PAPER = Paper("drqv2", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=12000,
+              settings_configs=settings_configs)

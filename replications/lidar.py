@@ -44,4 +44,12 @@ def plan_figures(spec: RunSpec) -> dict:
 # stays at the untrained network's and the ci gate must fail.
 LEARNING_DISABLED = {"agent": {"mapper_lr": 0.0}}
 
-PAPER = Paper("lidar", build_trainer, plan_figures, LEARNING_DISABLED)
+def settings_configs(spec: RunSpec) -> dict:
+    """The env and agent tables are both LidarTrainerConfig keys (merged by ``trainer_config``):
+    its fields are listed under ``agent``, less those the env table sets and those
+    ``trainer_config`` fills from the task and the run table."""
+    filled = frozenset({"env", "eval_random_baseline", "eval_roc"}) | frozenset(spec.settings["env"])
+    return {"agent": (LidarTrainerConfig, filled)}
+
+
+PAPER = Paper("lidar", build_trainer, plan_figures, LEARNING_DISABLED, settings_configs=settings_configs)

@@ -7,8 +7,9 @@ Arms are config deltas in protocols/rad.toml; the learning rule and the trainer 
 from __future__ import annotations
 
 from harness.paper import Paper
-from replications.drq import LEARNING_DISABLED, agent_config, build_trainer, plan_figures
+from replications.drq import LEARNING_DISABLED, agent_config, build_trainer, plan_figures, settings_configs
 
 __all__ = ["LEARNING_DISABLED", "PAPER", "agent_config", "build_trainer", "plan_figures"]
 
-PAPER = Paper("rad", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=6000)
+PAPER = Paper("rad", build_trainer, plan_figures, LEARNING_DISABLED, ci_smoke_budget=6000,
+              settings_configs=settings_configs)

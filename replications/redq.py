@@ -18,7 +18,7 @@ from envs import probe
 from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
 from harness.runner import RunSpec
-from protocols.settings import RunSettings
+from protocols.settings import RunSettings, did_you_mean
 from replications.droq import cost_figures
 
 ENV_SETTINGS = frozenset({"full_observation"})
@@ -29,7 +29,8 @@ def env_factory(spec: RunSpec):
     env = dict(spec.settings["env"])
     unknown = set(env) - ENV_SETTINGS
     if unknown:
-        raise ValueError(f"unknown env setting(s): {', '.join(sorted(unknown))}")
+        raise ValueError(f"unknown env setting(s): {', '.join(sorted(unknown))}"
+                         f"{did_you_mean(sorted(unknown)[0], ENV_SETTINGS)}")
     full = bool(env.get("full_observation", False))
     return lambda seed: make_mujoco(spec.task, seed, full_observation=full)  # noqa: E731
 
@@ -87,4 +88,10 @@ def plan_figures(spec: RunSpec) -> dict:
 # the control also skips them (the whole budget is seed phase) and costs only env steps.
 LEARNING_DISABLED = {"agent": {"lr": 0.0}, "run": {"seed_frames": "budget"}}
 
-PAPER = Paper("redq", build_trainer, plan_figures, LEARNING_DISABLED)
+def settings_configs(spec: RunSpec) -> dict:
+    """The agent table is a SACConfig (``discount`` comes from ``run.discount``); the env table
+    has one key (ENV_SETTINGS), read by ``env_factory``."""
+    return {"agent": (SACConfig, frozenset({"discount"}))}
+
+
+PAPER = Paper("redq", build_trainer, plan_figures, LEARNING_DISABLED, settings_configs=settings_configs)

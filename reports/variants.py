@@ -3,10 +3,16 @@
 A derived arm is not the paper's, so no protocol check reads it; instead, per task, this section
 compares its seeds with its base arm's seeds in the same sweep at the frames both reached:
 
-- **probability of improvement** P(derived > base) of the return there, with a 95% percentile
-  bootstrap interval over seeds (``reports.stats.probability_of_improvement_ci``, rliable's
-  definition); "better" is claimed only when the whole interval lies above 0.5, "worse" only
-  when it lies below;
+- **the ordering**, decided by the rule the report's ordering checks use
+  (``reports.checks.ordering_check``: an exact one-sided Mann-Whitney test at 5% each way):
+  "better" when it shows derived > base, "worse" when it shows base > derived, else "no
+  difference shown". Below ``MIN_SEEDS`` finished seeds on a side, or where the seed counts
+  cannot reach 5% at all (2 against 2: the smallest p is 1/6), the row says "too few seeds"
+  and claims nothing (issue 28: 1 seed against 2 read ``P(improvement) 1 [1, 1] ... better``);
+- **probability of improvement** P(derived > base) of the return there (rliable's definition),
+  with a 95% percentile bootstrap interval over seeds (``reports.stats.probability_of_improvement_ci``)
+  where there are enough seeds and the resamples disagree; an interval that collapses to a point
+  (every resample the same, as on fully separated seeds) is not printed as one;
 - **steps-to-threshold ratio**, mean first-crossing frames of the derived arm over the base arm's,
   with Fieller's 95% interval (``reports.inference.fieller_interval``). The threshold is the
   protocol's steps-to-threshold check for the base arm, task and tier where there is one, else 80% of
@@ -24,8 +30,10 @@ from collections import defaultdict
 
 import numpy as np
 
-from reports import inference, stats
+from reports import checks, inference, stats
 
+MIN_SEEDS = 2
+"""Finished seeds each side needs before a comparison is made (the report's checks' default)."""
 THRESHOLD_FRACTION = 0.8
 """Without a protocol threshold: this fraction of the base arm's mean gain from first to last evaluation."""
 
@@ -114,10 +122,26 @@ def _compare_one(arm, base, d, task, ours_runs, base_runs, proto, n_resamples, s
     a = np.array([_value_at(f, v, frames) for f, v in curves_a], dtype=float)
     b = np.array([_value_at(f, v, frames) for f, v in curves_b], dtype=float)
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    point, lo, hi = stats.probability_of_improvement_ci(a, b, n_resamples=n_resamples, confidence=0.95, seed=seed)
-    verdict = "better" if lo > 0.5 else "worse" if hi < 0.5 else "no difference shown"
+    order = checks.ordering_check(a, b, (arm, base), min_seeds=MIN_SEEDS, seed=seed)
+    few = (min(a.size, b.size) < MIN_SEEDS) or inference.smallest_p(a.size, b.size) > checks.ALPHA
+    point = stats.probability_of_improvement(a, b) if a.size and b.size else math.nan
+    if few:
+        lo = hi = math.nan
+        how = "none: too few seeds"
+    else:
+        point, lo, hi = stats.probability_of_improvement_ci(a, b, n_resamples=n_resamples, confidence=0.95, seed=seed)
+        how = "percentile bootstrap 95% over seeds"
+        if lo == hi:
+            lo = hi = math.nan
+            how = "none: every bootstrap resample gives the same value (no spread to resample)"
+    if few:
+        verdict = "too few seeds"
+    else:
+        verdict = {checks.REPLICATED: "better", checks.NOT_REPLICATED: "worse"}.get(order.verdict, "no difference shown")
     row.update(frames=int(frames), mean=float(a.mean()), base_mean=float(b.mean()),
-               probability_of_improvement={**_interval(point, lo, hi), "interval": "percentile bootstrap 95% over seeds"},
+               probability_of_improvement={**_interval(point, lo, hi), "interval": how},
+               rank_test={"p_greater": order.p_value, "p_less": _p_less(a, b, seed), "smallest_p":
+                          inference.smallest_p(a.size, b.size), "alpha": checks.ALPHA, "rule": order.interval},
                verdict=verdict)
     thr, how = _threshold(proto, ours[0].manifest.get("tier", ""), base, task, curves_b)
     steps_a = [stats.steps_to_threshold(f, v, thr, frames) for f, v in curves_a]
@@ -132,10 +156,19 @@ def _compare_one(arm, base, d, task, ours_runs, base_runs, proto, n_resamples, s
     row["steps_to_threshold_ratio"] = {**_interval(ratio.value, ratio.lo, ratio.hi), "threshold": thr,
                                        "threshold_from": how, "interval": ratio.kind,
                                        "censored": {"derived": ca, "base": cb}, "note": note}
+    if verdict == "too few seeds":
+        row["reason"] = (f"too few seeds to compare {arm} with {base} at {int(frames)} frames: {len(a)} vs {len(b)} "
+                         f"(at least {MIN_SEEDS} each, and enough that a rank test can reach p <= "
+                         f"{checks.ALPHA:g}: 3 vs 3, or 2 vs 5)")
+        return row
     word = {"better": "better than", "worse": "worse than", "no difference shown": "not shown different from"}[verdict]
-    row["reason"] = (f"{arm} is {word} {base} at {int(frames)} frames: P(improvement) "
-                     f"{point:.2f} [{lo:.2f}, {hi:.2f}] over {len(a)} vs {len(b)} seeds")
+    shown = f"; P(improvement) 95% bootstrap interval [{lo:.2f}, {hi:.2f}]" if math.isfinite(lo) else ""
+    row["reason"] = f"{arm} is {word} {base} at {int(frames)} frames: {order.reason}{shown}"
     return row
+
+
+def _p_less(a: np.ndarray, b: np.ndarray, seed: int) -> float | None:
+    return float(inference.rank_test_greater(b, a, seed)) if a.size and b.size else None
 
 
 def _fmt(x, digits: int = 3) -> str:
@@ -143,9 +176,10 @@ def _fmt(x, digits: int = 3) -> str:
 
 
 INTRO = ("Arms made with `--set` or `--arm-file`: not the paper's, so no protocol check reads them. Each is "
-         "compared with its base arm at the frames both reached: P(improvement) of the return, with a 95% "
-         "bootstrap interval over seeds (better or worse only when the interval excludes 0.5), and the ratio of "
-         "mean steps to a threshold (below 1: faster), with Fieller's 95% interval.")
+         "compared with its base arm at the frames both reached, by the report's ordering rule (better or worse "
+         "only when a one-sided Mann-Whitney test shows it at 5%; too few seeds when the counts cannot), with "
+         "P(improvement) of the return and its 95% bootstrap interval over seeds, and the ratio of mean steps to a "
+         "threshold (below 1: faster), with Fieller's 95% interval.")
 HEADER = ["derived arm", "task", "frames", "seeds (base)", "mean (base)", "P(improvement) [95%]", "verdict",
           "steps-to-threshold ratio [95%]", "threshold"]
 
@@ -158,11 +192,18 @@ def table(rows: list[dict]) -> tuple[list[list[str]], list[str]]:
             out.append([r["arm"], r["task"], "n/a", f"{len(r['seeds'])} ({len(r['base_seeds'])})", "n/a", "n/a",
                         r["verdict"], "n/a", r["reason"]])
             continue
+        if r["verdict"] == "too few seeds":
+            out.append([r["arm"], r["task"], str(r["frames"]), f"{len(r['seeds'])} ({len(r['base_seeds'])})",
+                        f"{_fmt(r['mean'], 4)} ({_fmt(r['base_mean'], 4)})", "n/a (too few seeds)", r["verdict"],
+                        "n/a (too few seeds)", r["reason"]])
+            continue
         p, s = r["probability_of_improvement"], r["steps_to_threshold_ratio"]
+        poi = (f"{_fmt(p['value'], 2)} [{_fmt(p['ci95'][0], 2)}, {_fmt(p['ci95'][1], 2)}]" if p["ci95"][0] is not None
+               else f"{_fmt(p['value'], 2)} (no interval: every resample agrees)")
         ratio = f"{_fmt(s['value'])} [{_fmt(s['ci95'][0])}, {_fmt(s['ci95'][1])}]" + (f" ({s['note']})" if s["note"] else "")
         out.append([r["arm"], r["task"], str(r["frames"]), f"{len(r['seeds'])} ({len(r['base_seeds'])})",
                     f"{_fmt(r['mean'], 4)} ({_fmt(r['base_mean'], 4)})",
-                    f"{_fmt(p['value'], 2)} [{_fmt(p['ci95'][0], 2)}, {_fmt(p['ci95'][1], 2)}]", r["verdict"], ratio,
+                    poi, r["verdict"], ratio,
                     f"{_fmt(s['threshold'], 4)} ({s['threshold_from']})"])
     notes = [f"{r['arm']}/{r['task']}: left out (failed or no evaluation) derived seeds {r['left_out']['derived']}, "
              f"base seeds {r['left_out']['base']}" for r in rows if r["left_out"]["derived"] or r["left_out"]["base"]]
