@@ -33,16 +33,23 @@ def _ms_per_call(fn: Callable[[], torch.Tensor], device: torch.device, calls: in
     return 1e3 * sorted(times)[len(times) // 2]
 
 
-def _bench_device(device: torch.device, calls: int) -> dict[str, float]:
+def _bench_device(device: torch.device, calls: int, progress=None) -> dict[str, float]:
     gen = torch.Generator(device=device).manual_seed(0)
     frames = torch.randint(0, 256, (BATCH, CHANNELS, SIZE, SIZE), dtype=torch.uint8,
                            generator=gen, device=device)
     floats = frames.float()
-    fast_u8 = _ms_per_call(lambda: random_shift(frames, PAD, gen), device, calls)
-    fast_f32 = _ms_per_call(lambda: random_shift(floats, PAD, gen), device, calls)
+
+    def timed(name: str, fn) -> float:
+        ms = _ms_per_call(fn, device, calls)
+        if progress is not None:
+            progress(f"{device.type} {name}", {"ms_per_call": ms})
+        return ms
+
+    fast_u8 = timed("random_shift_uint8", lambda: random_shift(frames, PAD, gen))
+    fast_f32 = timed("random_shift_float32", lambda: random_shift(floats, PAD, gen))
     # drqv2.py converts replay uint8 to float before the augmentation; that cast is counted.
-    bilinear_u8 = _ms_per_call(lambda: random_shift_bilinear(frames, PAD, gen), device, calls)
-    bilinear_f32 = _ms_per_call(lambda: random_shift_bilinear(floats, PAD, gen), device, calls)
+    bilinear_u8 = timed("random_shift_bilinear_uint8", lambda: random_shift_bilinear(frames, PAD, gen))
+    bilinear_f32 = timed("random_shift_bilinear_float32", lambda: random_shift_bilinear(floats, PAD, gen))
     return {
         "random_shift_uint8_ms": fast_u8,
         "random_shift_float32_ms": fast_f32,
@@ -53,19 +60,19 @@ def _bench_device(device: torch.device, calls: int) -> dict[str, float]:
     }
 
 
-def run() -> dict:
+def run(quick: bool = False, progress=None) -> dict:
     """ms per call (median) of both shift implementations at B=256, C=9, 84x84, pad 4,
-    on CPU and, when present, on CUDA."""
+    on CPU and, when present, on CUDA (``quick``: 3 and 10 calls instead of 7 and 50)."""
     result: dict = {
         "shape": [BATCH, CHANNELS, SIZE, SIZE],
         "pad": PAD,
         "torch": torch.__version__,
         "cpu_threads": torch.get_num_threads(),
-        "cpu": _bench_device(torch.device("cpu"), calls=7),
+        "cpu": _bench_device(torch.device("cpu"), calls=3 if quick else 7, progress=progress),
     }
     if torch.cuda.is_available():
         result["cuda_device"] = torch.cuda.get_device_name(0)
-        result["cuda"] = _bench_device(torch.device("cuda"), calls=50)
+        result["cuda"] = _bench_device(torch.device("cuda"), calls=10 if quick else 50, progress=progress)
     return result
 
 

@@ -176,7 +176,13 @@ def placement(paper, updates: int = 30) -> dict[str, float]:
     return out
 
 
-def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None) -> dict:
+def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None, quick: bool = False,
+        progress=None) -> dict:
+    """Each pixel paper's levers at ``steps`` agent steps (``quick``: 16 steps, no profile or
+    placement)."""
+    if quick:
+        steps = 16
+    say = progress or (lambda variant, figures: None)
     from harness.malloc import keep_freed_memory
 
     keep_freed_memory()  # as every run does (harness.runner)
@@ -196,11 +202,15 @@ def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None)
                 rates = time_lever(paper, lever, steps)
             except Exception as e:  # noqa: BLE001 - a lever a paper cannot take is a figure too
                 levers[lever] = {"not_measured": f"{type(e).__name__}: {e}"[:160]}
+                say(f"{name} {lever}", levers[lever])
                 continue
             levers[lever] = {k: round(v, 4) for k, v in rates.items()}
             levers[lever]["projected_tier_s"] = round(project(paper, rates, workers)["tier_s"])
-        out[name] = {"levers": levers, "profile": profile_rows(paper),
-                     "placement_s_per_update": placement(paper) if workers > 1 else {}}
+            say(f"{name} {lever}", levers[lever])
+        out[name] = {"levers": levers, "profile": [] if quick else profile_rows(paper),
+                     "placement_s_per_update": placement(paper) if workers > 1 and not quick else {}}
+        if out[name]["placement_s_per_update"]:
+            say(f"{name} placement", out[name]["placement_s_per_update"])
     return out
 
 

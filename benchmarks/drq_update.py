@@ -57,7 +57,11 @@ def _round(agent, sampler, repeats: int, step: int, device: str) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def run(device: str = "cpu", rounds: int = 3, repeats: int = 2, action_dim: int = 6) -> dict:
+def run(device: str = "cpu", rounds: int = 3, repeats: int = 2, action_dim: int = 6, quick: bool = False,
+        progress=None) -> dict:
+    """Seconds per update of DrQ, RAD and DrQ-v2 in interleaved rounds (``quick``: 1 round of 1)."""
+    if quick:
+        rounds, repeats = 1, 1
     torch.manual_seed(0)
     drq_cfg = PixelSACConfig(device=device)  # DrQ's defaults: K=2, M=2, batch 512, shift +/-4
     rad_cfg = replace(drq_cfg, num_target_augs=1, num_q_augs=1, augmentations=("crop",), image_size=84,
@@ -71,9 +75,11 @@ def run(device: str = "cpu", rounds: int = 3, repeats: int = 2, action_dim: int 
     times: dict[str, list[float]] = {k: [] for k in learners}
     for agent, sampler in learners.values():  # warm-up: allocator, oneDNN primitive cache
         agent.update(sampler, 2)
-    for _ in range(rounds):
+    for r in range(rounds):
         for name, (agent, sampler) in learners.items():
             times[name].append(_round(agent, sampler, repeats, 2, device))
+            if progress is not None:
+                progress(f"{name} round {r + 1}/{rounds}", {"s_per_update": round(times[name][-1], 4)})
     out: dict = {"device": device, "threads": torch.get_num_threads(), "frames": "84x84x9 (RAD: 100x100x9 cropped)",
                  "action_dim": action_dim, "rounds": rounds, "updates_per_round": repeats,
                  "batch": {"drq": 512, "rad": 512, "drqv2": 256}, "K_M": {"drq": [2, 2], "rad": [1, 1]}}

@@ -66,7 +66,7 @@ def official_layout(agent: DrQv2Agent):
         agent.encoder.to(memory_format=torch.channels_last)
 
 
-def time_updates(replay: Replay, device: str, rounds: int, repeats: int) -> dict[str, list[float]]:
+def time_updates(replay: Replay, device: str, rounds: int, repeats: int, progress=None) -> dict[str, list[float]]:
     """Seconds per update of each variant, in interleaved rounds so a noisy CPU slows them alike."""
     base = DrQv2Config(device=device)
     variants = {"fp32": (base, False), "fp32_official_layout": (base, True),
@@ -85,6 +85,10 @@ def time_updates(replay: Replay, device: str, rounds: int, repeats: int) -> dict
                 _sync(device)
             if r > 0:
                 times[name].append((time.perf_counter() - t) / repeats)
+            if progress is not None:
+                what = f"{name} round {r}/{rounds}" if r else f"{name} warm-up"
+                progress(what, {"s_per_update": round(times[name][-1], 4)} if r else
+                         {"s": round(time.perf_counter() - t, 3)})
     return times
 
 
@@ -111,7 +115,7 @@ def time_encoder(replay: Replay, repeats: int) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def loop_frames_per_hour(paper, device: str, agent_steps: int = 200) -> dict:
+def loop_frames_per_hour(paper, device: str, agent_steps: int = 200, progress=None) -> dict:
     """The whole training loop on cartpole_balance at 84x84, timed after a short seed phase
     (``paper``: the DrQ-v2 :class:`harness.paper.Paper`)."""
     from harness.runner import RunSpec
@@ -126,8 +130,10 @@ def loop_frames_per_hour(paper, device: str, agent_steps: int = 200) -> dict:
     for _ in range(seed_steps + 2):
         trainer.step()
     t = time.perf_counter()
-    for _ in range(agent_steps):
+    for i in range(agent_steps):
         trainer.step()
+        if progress is not None and (i + 1) % 50 == 0 and i + 1 < agent_steps:
+            progress("loop (so far)", {"agent_steps": i + 1, "seconds": round(time.perf_counter() - t, 2)})
     dt = time.perf_counter() - t
     ar = trainer.action_repeat
     trainer.close()
@@ -136,15 +142,24 @@ def loop_frames_per_hour(paper, device: str, agent_steps: int = 200) -> dict:
             "note": "env + render (shadow_size 1024) + act + an update every 2 agent steps at batch 256"}
 
 
-def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2) -> dict:
+def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2, quick: bool = False,
+        progress=None) -> dict:
+    """Seconds per update of each variant, the encoder's floor and the loop's frames per hour
+    (``quick``: 1 round of 1 update, a 50-step loop)."""
+    if quick:
+        rounds, repeats = 1, 1
     torch.manual_seed(0)
     replay = _replay(3000, 84, 1, device)
     out = {"device": device, "threads": torch.get_num_threads(), "batch": 256, "frames": "84x84x9",
            "rounds": rounds, "updates_per_round": repeats}
-    for name, ts in time_updates(replay, device, rounds, repeats).items():
+    for name, ts in time_updates(replay, device, rounds, repeats, progress).items():
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
     out["fp32_encoder_only_s_per_update"] = round(time_encoder(replay, repeats), 4)
+    if progress is not None:
+        progress("fp32_encoder_only", {"s_per_update": out["fp32_encoder_only_s_per_update"]})
     if papers and "drqv2" in papers:
-        out["loop"] = loop_frames_per_hour(papers["drqv2"], device)
+        out["loop"] = loop_frames_per_hour(papers["drqv2"], device, 50 if quick else 200, progress)
+        if progress is not None:
+            progress("loop", out["loop"])
     return out

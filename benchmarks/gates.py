@@ -35,12 +35,15 @@ def per_commit_gates(papers: Mapping[str, Any]) -> list[tuple[str, Any, int]]:
     return out
 
 
-def run(papers: Mapping[str, Any]) -> dict:
+def run(papers: Mapping[str, Any], quick: bool = False, progress=None) -> dict:
+    """Exact figures, computed in seconds: ``quick`` changes nothing."""
     rows = []
     for name, check, n in per_commit_gates(papers):
         for r in K.gate_streams(check, n):
             rows.append({"paper": name, "check": check.id, "seeds": n, "threshold": check.threshold, **r})
         rows.append({"paper": name, "check": check.id, "seeds_for_goal": K.gate_seeds_needed(check)})
+        if progress is not None:
+            progress(f"{name} {check.id}", {"seeds": n, "seeds_for_goal": rows[-1]["seeds_for_goal"]})
     return {"goal": {"power": K.GATE_POWER_GOAL, "false_pass": K.GATE_FALSE_PASS_GOAL}, "rows": rows}
 
 

@@ -85,7 +85,7 @@ def compiled(agent: DrQv2Agent, device: str) -> DrQv2Agent:
     return agent
 
 
-def time_updates(replay: Replay, sizes: Sizes, device: str, variants: tuple[str, ...]) -> dict:
+def time_updates(replay: Replay, sizes: Sizes, device: str, variants: tuple[str, ...], progress=None) -> dict:
     """Seconds per update of each variant, interleaved by round so drifting clocks hit all alike.
     The first round warms up (and compiles) and is not counted."""
     base = DrQv2Config(device=device, batch_size=sizes.batch, hidden_dim=sizes.hidden)
@@ -113,6 +113,9 @@ def time_updates(replay: Replay, sizes: Sizes, device: str, variants: tuple[str,
                 warmup[name] = round(dt, 2)
             else:
                 times[name].append(dt / n)
+            if progress is not None:
+                progress(f"{name} round {r}/{sizes.rounds}" if r else f"{name} warm-up",
+                         {"s_per_update": round(dt / n, 5)} if r else {"warmup_s": warmup[name]})
     out = {}
     for name, ts in times.items():
         out[name] = {"s_per_update_min": round(min(ts), 5), "s_per_update_median": round(statistics.median(ts), 5),
@@ -140,17 +143,24 @@ def sample_rate(replay: Replay, sizes: Sizes, device: str) -> dict:
             "frames_per_s": round(sizes.samples * sizes.batch * 2 * 3 / dt)}
 
 
-def run(device: str = "cuda", tiny: bool = False, variants: tuple[str, ...] | None = None) -> dict:
+QUICK = Sizes(rounds=2, repeats=2, samples=10)
+"""``--quick``: the real sizes, fewer rounds."""
+
+
+def run(device: str = "cuda", tiny: bool = False, variants: tuple[str, ...] | None = None, quick: bool = False,
+        progress=None) -> dict:
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise SystemExit("bench gpu: no CUDA device is visible (torch.cuda.is_available() is False)")
-    sizes = TINY if tiny else Sizes()
+    sizes = TINY if tiny else QUICK if quick else Sizes()
     if variants is None:
         variants = ("fp32", "bf16_autocast", "compiled", "compiled_bf16")
     torch.manual_seed(0)
     replay = filled_replay(sizes, device)
     out: dict = {"benchmark": "gpu", "tiny": tiny, "sizes": sizes.__dict__, "facts": device_facts(device)}
-    out["update"] = time_updates(replay, sizes, device, variants)
+    out["update"] = time_updates(replay, sizes, device, variants, progress)
     out["replay_sample_and_shift"] = sample_rate(replay, sizes, device)
+    if progress is not None:
+        progress("replay_sample_and_shift", out["replay_sample_and_shift"])
     if device.startswith("cuda"):
         out["facts"]["peak_memory_gib"] = round(torch.cuda.max_memory_allocated() / 2**30, 2)
     return out

@@ -27,7 +27,12 @@ def _timeit(fn, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
-def run(env_steps: int = 300, planner_steps: int = 6, seed: int = 0) -> dict:
+def run(env_steps: int = 300, planner_steps: int = 6, seed: int = 0, quick: bool = False, progress=None) -> dict:
+    """Toy-env steps per second, planner and mapper costs, and the thesis-comparable episode
+    minutes (``quick``: 100 env steps, 2 planner steps)."""
+    if quick:
+        env_steps, planner_steps = 100, 2
+    say = progress or (lambda variant, figures: None)
     torch.set_num_threads(1)
     drive = cached_drive(TRAIN_SEED, SceneConfig(n_frames=env_steps + 1, scan_every=3), "bench")
     env = LidarEnv([drive])
@@ -38,16 +43,19 @@ def run(env_steps: int = 300, planner_steps: int = 6, seed: int = 0) -> dict:
     for _ in range(env_steps):
         obs, _, done, _, info = env.step({"map": zero, "rays": env.action_space["rays"].sample()})
     env_sps = env_steps / (time.perf_counter() - t)
+    say("toy env", {"steps_per_s": env_sps})
 
     recon = (4.0 * info["gt"] - 1.0).astype(np.float32)  # a plausible reconstruction
     greedy = GreedyPlanner(TOY.density, TOY.max_rays, CutoutTracer(TOY))
-    greedy_s = _timeit(lambda: greedy.act(obs, recon, info["next_pose_rel"], rng, True), 30)
+    greedy_s = _timeit(lambda: greedy.act(obs, recon, info["next_pose_rel"], rng, True), 10 if quick else 30)
+    say("greedy planner", {"ms_per_step": 1e3 * greedy_s})
 
     gen = torch.Generator().manual_seed(seed)
     mapper = LidarMapper(MapperConfig(), gen)
     fwd_s = _timeit(lambda: mapper.predict(obs), 10)
     batch_o, batch_y = np.stack([obs] * 4), np.stack([info["gt"]] * 4)
     upd_s = _timeit(lambda: mapper.update(batch_o, batch_y), 3)
+    say("mapper", {"forward_ms": 1e3 * fwd_s, "update_ms_batch4": 1e3 * upd_s})
     mapper_step_s = fwd_s + upd_s / 4 + 1.0 / env_sps  # random planner: one forward, 1/4 update
 
     out = {
@@ -67,6 +75,7 @@ def run(env_steps: int = 300, planner_steps: int = 6, seed: int = 0) -> dict:
         p_s = _timeit(lambda: (p.act(obs, recon, None, rng, False), p.update(rng)), planner_steps)
         key = f"toy_episode_min_{name}_width{width:g}_pool{pool}"
         out[key] = (mapper_step_s + fwd_s + p_s) * EPISODE_STEPS / 60
+        say(key, {"minutes": out[key]})
     return out
 
 if __name__ == "__main__":

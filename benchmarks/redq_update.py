@@ -125,12 +125,16 @@ def _time_round(learner, sampler, utd: int, min_updates: int) -> tuple[float, fl
     return (time.perf_counter() - wall) / n, (time.process_time() - cpu) / n
 
 
-def run(rounds: int = 7, min_updates: int = 40, threads: int = 2) -> dict:
-    """Interleaved timing of ``redq``, ``sac`` and ``reference`` on both shapes."""
+def run(rounds: int = 7, min_updates: int = 40, threads: int = 2, quick: bool = False, progress=None) -> dict:
+    """Interleaved timing of ``redq``, ``sac`` and ``reference`` on both shapes (``quick``: 2
+    rounds of at least 20 updates)."""
+    if quick:
+        rounds, min_updates = 2, 20
     torch.set_num_threads(threads)
     redq_cfg = SACConfig(num_critics=10, num_min=2, utd=20, policy_loss="mean")
     sac_cfg = SACConfig()
-    results: dict = {"threads": threads, "batch_size": 256, "N": 10, "M": 2, "G": 20, "shapes": {}}
+    results: dict = {"threads": threads, "batch_size": 256, "N": 10, "M": 2, "G": 20, "rounds": rounds,
+                     "min_updates": min_updates, "shapes": {}}
     for shape, (obs_dim, action_dim) in SHAPES.items():
         sampler = RandomSampler(obs_dim, action_dim)
         learners = {
@@ -143,9 +147,12 @@ def run(rounds: int = 7, min_updates: int = 40, threads: int = 2) -> dict:
         times: dict[str, list[tuple[float, float]]] = {name: [] for name in learners}
         for name, (learner, utd) in learners.items():  # warm-up
             _time_round(learner, sampler, utd, utd)
-        for _ in range(rounds):
+        for r in range(rounds):
             for name, (learner, utd) in learners.items():
                 times[name].append(_time_round(learner, sampler, utd, min_updates))
+                if progress is not None:
+                    progress(f"{shape} {name} round {r + 1}/{rounds}",
+                             {"s_per_update": round(times[name][-1][0], 5), "cpu_s_per_update": round(times[name][-1][1], 5)})
         row = {}
         for name, ts in times.items():
             wall, cpu = [t[0] for t in ts], [t[1] for t in ts]

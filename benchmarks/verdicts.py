@@ -71,7 +71,7 @@ def _row(rows: list, rule: str, model: str, seeds, metric: str, value: float, go
                  "value": round(float(value), 3), "goal": goal})
 
 
-def _tier_power(rng: np.random.Generator, papers) -> list[dict]:
+def _tier_power(rng: np.random.Generator, papers, power_reps: int = POWER_REPS, progress=None) -> list[dict]:
     """Per paper and tier: P(replicated) at the tier's seed count for every check a model exists
     for (the paper's seeds resampled, else N(value, published spread); ci gates: N(measured mean,
     measured spread)); the median over those checks, and how many reach 80%."""
@@ -83,7 +83,7 @@ def _tier_power(rng: np.random.Generator, papers) -> list[dict]:
             powers = []
             for check in proto.checks:
                 if tier_name in check.tiers and check.arm in tier.arms and check.task in tier.tasks:
-                    p = K.check_power(check, n, POWER_REPS, rng)
+                    p = K.check_power(check, n, power_reps, rng)
                     if p is not None:
                         powers.append((check.id, p))
             total = sum(tier_name in c.tiers for c in proto.checks)
@@ -93,84 +93,104 @@ def _tier_power(rng: np.random.Generator, papers) -> list[dict]:
                 row.update(median_power=round(float(np.median(vals)), 3), min_power=round(min(vals), 3),
                            at_least_80=sum(v >= 0.8 for v in vals))
             out.append(row)
+            if progress is not None:
+                progress(f"tier power {paper}/{tier_name}", {k: v for k, v in row.items() if k not in ("paper", "tier")})
     return out
 
 
-def run(papers) -> dict:
-    """Every rule's coverage and error rates; ``papers`` (``replications.PAPERS``) for the tiers' power."""
+class _Rows(list):
+    """The figures' rows, each handed to ``progress`` as it is appended."""
+
+    def __init__(self, progress) -> None:
+        super().__init__()
+        self.progress = progress
+
+    def append(self, row: dict) -> None:
+        super().append(row)
+        if self.progress is not None:
+            what = {k: v for k, v in row.items() if k not in ("rule", "model", "seeds")}
+            self.progress(f"{len(self)}: {row.get('rule', row.get('set'))} | {row.get('model')} | n={row.get('seeds')}",
+                          what)
+
+
+def run(papers, quick: bool = False, progress=None) -> dict:
+    """Every rule's coverage and error rates; ``papers`` (``replications.PAPERS``) for the tiers'
+    power. ``quick``: a tenth of the simulated experiments (figures noisier by about 3x)."""
     t0 = time.time()
+    scale = 10 if quick else 1
+    reps, check_reps, power_reps, suite_reps = REPS // scale, CHECK_REPS // scale, POWER_REPS // scale, SUITE_REPS // scale
     rng = np.random.default_rng(20261216)
-    rows: list[dict] = []
+    rows: list[dict] = _Rows(progress)
     for n in K.SEED_COUNTS:
         for skewed in (False, True):
             model = "skewed (20% stall)" if skewed else "normal"
-            _row(rows, "mean: Student-t (now)", model, n, "coverage", K.coverage(n, REPS, rng, skewed), ">= 0.93")
+            _row(rows, "mean: Student-t (now)", model, n, "coverage", K.coverage(n, reps, rng, skewed), ">= 0.93")
             _row(rows, "mean: percentile bootstrap (before)", model, n, "coverage",
-                 K.coverage(n, REPS // 4, rng, skewed, method="bootstrap"), ">= 0.93")
+                 K.coverage(n, reps // 4, rng, skewed, method="bootstrap"), ">= 0.93")
     for n in K.SEED_COUNTS:
         for ratio in (1.0, 3.0):
             _row(rows, "ours - paper's 10 seeds: Welch-Hsu", f"normal, our sd {ratio:g}x the paper's", n, "coverage",
-                 K.welch_coverage(n, REPS, rng, sd_ratio=ratio), ">= 0.93")
+                 K.welch_coverage(n, reps, rng, sd_ratio=ratio), ">= 0.93")
     for n in (6, 10):
-        _row(rows, "median: order statistics", "normal", n, "coverage", K.median_coverage(n, REPS, rng), ">= 0.93")
+        _row(rows, "median: order statistics", "normal", n, "coverage", K.median_coverage(n, reps, rng), ">= 0.93")
     _row(rows, "median: order statistics", "normal, ~30% censored", 10, "coverage",
-         K.median_coverage(10, REPS, rng, censor_at=0.5), ">= 0.93")
+         K.median_coverage(10, reps, rng, censor_at=0.5), ">= 0.93")
     for n in K.SEED_COUNTS:
-        _row(rows, "ratio: Fieller", "normal", n, "coverage", K.fieller_coverage(n, REPS, rng), ">= 0.93")
+        _row(rows, "ratio: Fieller", "normal", n, "coverage", K.fieller_coverage(n, reps, rng), ">= 0.93")
 
     edge = K.BAND_HALF * 1.5  # a quarter of the band's width outside it
     for n in K.SEED_COUNTS:
         for skewed in (False, True):
             model = "skewed (20% stall)" if skewed else "normal"
-            out = K.verdict_rates(K.one_sample_rule(), edge, n, CHECK_REPS, rng, skewed)
+            out = K.verdict_rates(K.one_sample_rule(), edge, n, check_reps, rng, skewed)
             _row(rows, "value vs a published value (now)", model, n, "false replicated", out[C.REPLICATED], "<= 0.05")
-            at = K.verdict_rates(K.one_sample_rule(), 0.0, n, CHECK_REPS, rng, skewed)
+            at = K.verdict_rates(K.one_sample_rule(), 0.0, n, check_reps, rng, skewed)
             _row(rows, "value vs a published value (now)", model, n, "false not replicated", at[C.NOT_REPLICATED], "<= 0.05")
             _row(rows, "value vs a published value (now)", model, n, "power at the paper's value", at[C.REPLICATED], ">= 0.8")
-            two = K.two_sample_rates(edge, n, CHECK_REPS, rng, skewed=skewed)
+            two = K.two_sample_rates(edge, n, check_reps, rng, skewed=skewed)
             _row(rows, "value vs the paper's 10 seeds (now)", model, n, "false replicated", two[C.REPLICATED], "<= 0.05")
-            two0 = K.two_sample_rates(0.0, n, CHECK_REPS, rng, skewed=skewed)
+            two0 = K.two_sample_rates(0.0, n, check_reps, rng, skewed=skewed)
             _row(rows, "value vs the paper's 10 seeds (now)", model, n, "false not replicated",
                  two0[C.NOT_REPLICATED], "<= 0.05")
             _row(rows, "value vs the paper's 10 seeds (now)", model, n, "power at the paper's value",
                  two0[C.REPLICATED], ">= 0.8")
-        old = [_old_value_rule(x, 0.0, (-K.BAND_HALF, K.BAND_HALF)) for x in K.draw(rng, n, edge, size=CHECK_REPS // 2)]
+        old = [_old_value_rule(x, 0.0, (-K.BAND_HALF, K.BAND_HALF)) for x in K.draw(rng, n, edge, size=check_reps // 2)]
         _row(rows, "value: bootstrap + contains-value (before)", "normal", n, "false replicated",
              np.mean([v == C.REPLICATED for v in old]), "<= 0.05")
-        old0 = [_old_value_rule(x, 0.0, (-K.BAND_HALF, K.BAND_HALF)) for x in K.draw(rng, n, 0.0, size=CHECK_REPS // 2)]
+        old0 = [_old_value_rule(x, 0.0, (-K.BAND_HALF, K.BAND_HALF)) for x in K.draw(rng, n, 0.0, size=check_reps // 2)]
         _row(rows, "value: bootstrap + contains-value (before)", "normal", n, "false not replicated",
              np.mean([v == C.NOT_REPLICATED for v in old0]), "<= 0.05")
-        gate = K.at_least_rates(0.0, n, CHECK_REPS, rng)
+        gate = K.at_least_rates(0.0, n, check_reps, rng)
         _row(rows, "at-least gate", "normal, true mean at the threshold", n, "false replicated",
              gate[C.REPLICATED], "<= 0.05")
         for skewed in (False, True):
             _row(rows, "ordering: exact rank test (now)", "skewed (20% stall)" if skewed else "normal", n,
-                 "false replicated", K.ordering_false_rate(n, CHECK_REPS, rng, skewed), "<= 0.05")
-        pairs = zip(K.draw(rng, n, size=CHECK_REPS // 4), K.draw(rng, n, size=CHECK_REPS // 4))
+                 "false replicated", K.ordering_false_rate(n, check_reps, rng, skewed), "<= 0.05")
+        pairs = zip(K.draw(rng, n, size=check_reps // 4), K.draw(rng, n, size=check_reps // 4))
         _row(rows, "ordering: bootstrap P(A>B) > 0.5 (before)", "normal", n, "false replicated",
              np.mean([_old_ordering_rule(a, b) for a, b in pairs]), "<= 0.05")
         _row(rows, "diverged seeds (20%, at least one)", "normal, carried at a plausible value", n,
-             "replicated", K.diverged_replicated_rate(n, CHECK_REPS // 2, rng), "0 by rule")
+             "replicated", K.diverged_replicated_rate(n, check_reps // 2, rng), "0 by rule")
     band = (-1.0, 1.0)
     for n in (6, 10):
-        slow = K.steps_rates(1.5, n, CHECK_REPS, rng, budget=1.0, band=band)
+        slow = K.steps_rates(1.5, n, check_reps, rng, budget=1.0, band=band)
         _row(rows, "steps: censored median, budget at the band's top", "normal, censored at the budget", n,
              "false replicated", slow[C.REPLICATED], "<= 0.05")
-        at = K.steps_rates(0.0, n, CHECK_REPS, rng, budget=1.0, band=band)
+        at = K.steps_rates(0.0, n, check_reps, rng, budget=1.0, band=band)
         _row(rows, "steps: censored median, budget at the band's top", "normal, censored at the budget", n,
              "false not replicated", at[C.NOT_REPLICATED], "<= 0.05")
     for tasks, n in ((4, 2), (4, 5), (8, 2)):
         _row(rows, "regression: Welch + Holm over the paper's rows (now)", f"{tasks} rows, no true change", n,
-             "false regression a night", K.false_regression_rate(tasks, n, CHECK_REPS, rng), "<= 0.05")
+             "false regression a night", K.false_regression_rate(tasks, n, check_reps, rng), "<= 0.05")
         _row(rows, "regression: Welch per row, no correction", f"{tasks} rows, no true change", n,
-             "false regression a night", K.false_regression_rate(tasks, n, CHECK_REPS, rng, holm=False), "<= 0.05")
+             "false regression a night", K.false_regression_rate(tasks, n, check_reps, rng, holm=False), "<= 0.05")
         _row(rows, "regression: bootstrap intervals apart (before)", f"{tasks} rows, no true change", n,
-             "false regression a night", _old_regression(rng, tasks, n, CHECK_REPS // 4), "<= 0.05")
-    tier_power = _tier_power(rng, papers)
+             "false regression a night", _old_regression(rng, tasks, n, check_reps // 4), "<= 0.05")
+    tier_power = _tier_power(rng, papers, power_reps, progress)
     t1 = time.time()
-    suite = suite_table()  # its own fixed seed, so the rows above keep their random stream
-    return {"benchmark": "verdicts", "seed": 20261216, "reps": {"interval": REPS, "verdict": CHECK_REPS,
-            "power": POWER_REPS, "suite": SUITE_REPS}, "rows": rows, "tier_power": tier_power,
+    suite = list(suite_table(suite_reps, rows=_Rows(progress)))  # its own fixed seed: the rows above keep their stream
+    return {"benchmark": "verdicts", "seed": 20261216, "quick": quick, "reps": {"interval": reps, "verdict": check_reps,
+            "power": power_reps, "suite": suite_reps}, "rows": list(rows), "tier_power": tier_power,
             "suite": suite, "suite_seconds": round(time.time() - t1, 1), "seconds": round(time.time() - t0, 1)}
 
 
@@ -285,9 +305,11 @@ SUITE_GOALS = {"correct": ">= 0.95 at 10 seeds, >= 0.80 at 5", "every task 1 pap
                "half the tasks 1 sd better, half 1 sd worse": "<= 0.05"}
 
 
-def suite_table(reps: int = SUITE_REPS, seed: int = 20261218, sets: list[SuiteSet] | None = None) -> list[dict]:
-    """Rows: set, model, scenario, seeds, P(replicated), P(not replicated), P(replicated) without guards."""
-    rows = []
+def suite_table(reps: int = SUITE_REPS, seed: int = 20261218, sets: list[SuiteSet] | None = None,
+                rows: list | None = None) -> list[dict]:
+    """Rows: set, model, scenario, seeds, P(replicated), P(not replicated), P(replicated) without guards
+    (appended to ``rows`` when given: a list that reports each as it comes)."""
+    rows = [] if rows is None else rows
     for s in sets if sets is not None else suite_sets():
         rng = np.random.default_rng([seed, zlib.crc32(s.name.encode())])  # each set its own stream
         for model in ("resampled", "normal"):

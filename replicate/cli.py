@@ -74,18 +74,30 @@ def cmd_list(argv: list[str]) -> int:
 
 
 def cmd_bench(argv: list[str]) -> int:
-    from benchmarks import BENCHMARKS, run_benchmark
+    from benchmarks import BENCHMARKS, Interrupted as BenchInterrupted, run_benchmark
 
-    p = Parser(prog="replicate bench", description="Run one throughput benchmark; its figures go to stdout as JSON.",
-               examples=["replicate bench drqv2-update", "replicate bench redq-update --device cuda"])
+    p = Parser(prog="replicate bench",
+               description="Run one throughput benchmark. Each variant's figures print on stderr as they are\n"
+                           "measured; all of them go to stdout as JSON at the end, or on Ctrl-C what was measured so\n"
+                           "far (exit 130).",
+               examples=["replicate bench drqv2-update", "replicate bench redq-update --quick",
+                         "replicate bench drqv2-update --device cuda", "replicate bench cli-latency"])
     p.add_argument("name", help=", ".join(sorted(BENCHMARKS)))
     p.add_argument("--device", default="cpu")
+    p.add_argument("--quick", action="store_true", help="fewer rounds and repeats: figures in minutes, noisier")
     a = p.parse_args(argv)
     if a.name not in BENCHMARKS:
         raise UsageError(f"unknown benchmark {a.name!r} (known: {', '.join(sorted(BENCHMARKS))})")
+    device = resolve_device(a.device)
     from replications import PAPERS
 
-    print(json.dumps(run_benchmark(a.name, device=resolve_device(a.device), papers=PAPERS), indent=2))
+    try:
+        result = run_benchmark(a.name, device=device, papers=PAPERS, quick=a.quick)
+    except BenchInterrupted as e:
+        print(json.dumps(e.partial, indent=2, default=str), flush=True)
+        print(f"replicate: {e}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(json.dumps(result, indent=2, default=str))
     return EXIT_OK
 
 
