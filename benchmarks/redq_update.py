@@ -146,7 +146,9 @@ def run(rounds: int = 7, min_updates: int = 40, threads: int = 2, quick: bool = 
         }
         times: dict[str, list[tuple[float, float]]] = {name: [] for name in learners}
         for name, (learner, utd) in learners.items():  # warm-up
-            _time_round(learner, sampler, utd, utd)
+            wall, _ = _time_round(learner, sampler, utd, utd)
+            if progress is not None:
+                progress(f"{shape} {name} warm-up", {"s": round(wall * utd, 3)})
         for r in range(rounds):
             for name, (learner, utd) in learners.items():
                 times[name].append(_time_round(learner, sampler, utd, min_updates))
