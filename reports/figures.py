@@ -78,7 +78,9 @@ def _refs(rows: list[dict]):
 
 
 def task_charts(report: dict, runs) -> dict[str, svg.Chart]:
-    """task -> its chart, every arm of the task in one."""
+    """task -> its chart, every arm of the task in one; and, for every task of the tier (or of
+    the report's checks) that no run of ours reached yet, the paper's curves where they ship: the
+    chart a user opens first (issue 28)."""
     by_task: dict = defaultdict(lambda: defaultdict(list))
     for r in runs:
         by_task[r.task][r.arm].append(r)
@@ -100,6 +102,34 @@ def task_charts(report: dict, runs) -> dict[str, svg.Chart]:
         points, thresholds, steps = _refs(rows_by_task.get(task, []))
         out[task] = svg.Chart(f"{task}: {' vs '.join(sorted(arms))}", curves, official, points, thresholds, steps,
                               x_label=x_label, x_max=x_max)
+    out.update(paper_only_charts(report, set(by_task), rows_by_task))
+    return dict(sorted(out.items()))
+
+
+def paper_only_charts(report: dict, done: set[str], rows_by_task: dict) -> dict[str, svg.Chart]:
+    """task -> a chart of the published curves alone, for the tier's tasks (and the report's
+    checks' tasks) outside ``done`` whose arms have curves in protocols/curves/."""
+    try:
+        proto = protocols.load_paper(report["paper"])
+    except (protocols.ProtocolError, OSError, KeyError):
+        return {}
+    tier = proto.tiers.get(report.get("tier", ""))
+    if tier is None:
+        return {}
+    tasks = [t for t in dict.fromkeys([*tier.tasks, *sorted(rows_by_task)]) if t not in done and t in proto.tasks]
+    arms = [a for a in tier.arms if (report["paper"], a) in CURVE_SOURCES]
+    out = {}
+    for task in tasks:
+        try:
+            x_max = float(proto.budget(tier.name, task))
+        except protocols.ProtocolError:
+            x_max = None
+        official = [o for arm in arms if (o := official_curves(report["paper"], arm, task, x_max))]
+        if not official:
+            continue
+        points, thresholds, steps = _refs(rows_by_task.get(task, []))
+        out[task] = svg.Chart(f"{task}: the paper's curves (no run of ours yet)", [], official, points, thresholds,
+                              steps, x_max=x_max)
     return out
 
 

@@ -363,7 +363,7 @@ def _html_block(block, svgs: dict[str, str]) -> str:
 STYLE = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222;line-height:1.4}
 table{border-collapse:collapse;margin:.5em 0;font-size:13px}th,td{border:1px solid #ccc;padding:3px 6px;text-align:left;vertical-align:top}
 table.checks th{cursor:pointer;background:#f3f3f3;user-select:none}table.checks th.sorted-asc::after{content:" \\25B2"}
-table.checks th.sorted-desc::after{content:" \\25BC"}figure.chart{margin:.5em 0}code{background:#f4f4f4;padding:0 2px}"""
+table.checks th.sorted-desc::after{content:" \\25BC"}figure.chart{margin:.5em 0}figure.chart svg{display:block;width:100%;max-width:960px;height:auto}code{background:#f4f4f4;padding:0 2px}"""
 
 SCRIPT = r"""(function(){
   var table = document.querySelector('table.checks');

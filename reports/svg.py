@@ -7,7 +7,11 @@ out byte-identical for identical data so reports diff cleanly. Three kinds:
   of the seeds the checks read bold with its 95% interval band, the official per-seed curves grey
   behind where they ship, and each check's reference where it applies (a marker with its band at
   the check's budget, a threshold line for an at-least gate, a vertical band and medians for a
-  steps-to-threshold check). Diverged seeds are drawn to their end and marked with a cross.
+  steps-to-threshold check). Diverged seeds are drawn to their end and marked with a cross. A
+  mean's interval is a band over at least three evaluations, else error bars; every drawn series
+  has a legend row; the legend, measured with :func:`text_width`, goes right of the plot where it
+  fits and below it otherwise (the SVG grows), and reference labels go where the curves are not.
+  A chart may hold the official curves alone (a task no run of ours reached yet).
 - :func:`interval_estimates_svg`: rliable-style interval estimates (IQM, mean, optimality gap).
 - :func:`performance_profile_svg`: the fraction of runs above each normalized score.
 
@@ -39,6 +43,9 @@ OFFICIAL_COLOUR = "#a0a0a0"
 OFFICIAL_MEAN_COLOUR = "#6e6e6e"
 THRESHOLD_COLOUR = "#b2182b"
 DIVERGED_COLOUR = "#b2182b"
+MIN_BAND_EVALS = 3
+"""A mean's interval is drawn as a band only over at least this many evaluations; with fewer (a band
+between two points is a wedge across the chart) it is drawn as error bars at each evaluation."""
 COUNTED = ("ok", "diverged")
 """Run statuses whose seeds a check reads (a diverged one at its last finite evaluation)."""
 
@@ -62,6 +69,47 @@ def format_value(x: float) -> str:
     if abs(x) >= 1e4:
         return format_steps(x)
     return f"{x:.4g}"
+
+
+# Helvetica/Arial advance widths (1/1000 em) of ASCII 32..126, the metrics sans-serif falls back
+# to in browsers and rsvg; TEXT_SAFETY covers wider faces (DejaVu Sans runs about 12% wider).
+_WIDTHS = (278, 278, 355, 556, 556, 889, 667, 191, 333, 333, 389, 584, 278, 333, 278, 278, *(556,) * 10,
+           278, 278, 584, 584, 584, 556, 1015, 667, 667, 722, 722, 667, 611, 778, 722, 278, 500, 667, 556, 833,
+           722, 778, 667, 778, 722, 667, 611, 722, 667, 944, 667, 667, 611, 278, 278, 278, 469, 556, 333, 556,
+           556, 500, 556, 556, 278, 556, 556, 222, 222, 500, 222, 833, 556, 556, 556, 556, 333, 500, 278, 556,
+           500, 722, 500, 500, 500, 334, 260, 334, 584)
+TEXT_SAFETY = 1.15
+
+
+def text_width(text: str, size: float = 10.0) -> float:
+    """Pixels ``text`` takes at ``size`` px in a sans-serif face (an upper estimate: legends and
+    labels are laid out with it so that they stay inside the SVG)."""
+    units = sum(_WIDTHS[ord(c) - 32] if 32 <= ord(c) <= 126 else 600 for c in text)
+    return size * TEXT_SAFETY * units / 1000.0
+
+
+def wrap_text(text: str, width: float, size: float = 10.0) -> list[str]:
+    """``text`` in lines of at most ``width`` px, broken at spaces (a word longer than a line is cut
+    with an ellipsis)."""
+    lines: list[str] = []
+    line = ""
+    for word in text.split(" "):
+        trial = f"{line} {word}" if line else word
+        if text_width(trial, size) <= width or not line:
+            line = trial
+        else:
+            lines.append(line)
+            line = word
+        while text_width(line, size) > width and len(line) > 1:
+            cut = len(line)
+            while cut > 1 and text_width(line[:cut] + "\u2026", size) > width:
+                cut -= 1
+            lines.append(line[:cut] + "\u2026")
+            line = ""
+            break
+    if line:
+        lines.append(line)
+    return lines or [""]
 
 
 def nice_ticks(lo: float, hi: float, count: int = 4) -> list[float]:
@@ -240,6 +288,51 @@ class _Frame:
         return out
 
 
+class _Occupied:
+    """Pixels the curves pass through (sampled every few px along each drawn line) and boxes
+    already taken by labels: where a label may go without sitting on the data."""
+
+    STEP = 3.0
+
+    def __init__(self) -> None:
+        self.points: list[tuple[float, float]] = []
+        self.boxes: list[tuple[float, float, float, float]] = []
+
+    def add_line(self, f: "_Frame", x: np.ndarray, y: np.ndarray) -> None:
+        px = [f.px(v) for v in x]
+        py = [f.py(v) for v in y]
+        for i in range(len(px)):
+            self.points.append((px[i], py[i]))
+            if i + 1 < len(px):
+                n = int(math.hypot(px[i + 1] - px[i], py[i + 1] - py[i]) // self.STEP)
+                for k in range(1, n):
+                    t = k / n
+                    self.points.append((px[i] + t * (px[i + 1] - px[i]), py[i] + t * (py[i + 1] - py[i])))
+
+    def cost(self, box: tuple[float, float, float, float]) -> int:
+        x0, y0, x1, y1 = box
+        hits = sum(1 for x, y in self.points if x0 <= x <= x1 and y0 <= y <= y1)
+        return hits + 1000 * sum(1 for b in self.boxes if b[0] < x1 and x0 < b[2] and b[1] < y1 and y0 < b[3])
+
+    def place(self, candidates: list[tuple[float, float, str]], width: float, size: float,
+              bounds: tuple[float, float, float, float]) -> tuple[float, float, str]:
+        """The first of ``candidates`` (x, baseline y, anchor) whose box covers the fewest curve
+        points and no other label, inside ``bounds``; its box is then taken."""
+        best, best_cost = candidates[0], None
+        for x, y, anchor in candidates:
+            x0 = x - width if anchor == "end" else x - width / 2 if anchor == "middle" else x
+            box = (x0, y - size, x0 + width, y + 2)
+            outside = box[0] < bounds[0] - 0.5 or box[2] > bounds[2] + 0.5 or box[1] < bounds[1] - 0.5 or \
+                box[3] > bounds[3] + 0.5
+            c = self.cost(box) + (10_000 if outside else 0)
+            if best_cost is None or c < best_cost:
+                best, best_cost = (x, y, anchor), c
+        x, y, anchor = best
+        x0 = x - width if anchor == "end" else x - width / 2 if anchor == "middle" else x
+        self.boxes.append((x0, y - size, x0 + width, y + 2))
+        return best
+
+
 def _range(values: list[float], lo_floor: float | None = None) -> tuple[float, float]:
     """[lo, hi] covering ``values`` with 5% padding; one value or all equal get a visible span."""
     vals = [v for v in values if v is not None and math.isfinite(v)]
@@ -295,10 +388,14 @@ def _ranges(chart: Chart, arms, x_end: float) -> tuple[tuple[float, float], tupl
     if chart.points:  # room for the markers drawn beside a check's budget, one per arm
         x_hi += (0.03 + 0.015 * len(chart.arms)) * (x_hi - x_lo)
     ys: list[float] = []
+    bars: list[float] = []
     for _, _, seeds, band in arms:
         ys += [float(v) for _, _, y in seeds for v in y]
         if band is not None and band[0].size:
-            ys += [float(band[2].min()), float(band[3].max())]
+            if band[0].size >= MIN_BAND_EVALS:
+                ys += [float(band[2].min()), float(band[3].max())]
+            else:  # error bars: shown up to a quarter of the data's span beyond it, clipped there
+                bars += [float(band[2].min()), float(band[3].max())]
     for off in chart.official:
         for x, y in off.curves:
             xa, ya = _finite(x, y)
@@ -306,6 +403,11 @@ def _ranges(chart: Chart, arms, x_end: float) -> tuple[tuple[float, float], tupl
     for p in chart.points:
         ys += [v for v in (p.value, *(p.band or ()), *(p.observed or ())) if v is not None]
     ys += [t.y for t in chart.thresholds]
+    finite = [v for v in ys if math.isfinite(v)]
+    if bars and finite:
+        lo, hi = min(finite), max(finite)
+        reach = 0.25 * max(hi - lo, 1e-9)
+        ys += [max(min(bars), lo - reach), min(max(bars), hi + reach)]
     return (x_lo, x_hi), _range(ys)
 
 
@@ -327,11 +429,20 @@ def _draw_official(f: _Frame, chart: Chart) -> list[str]:
 
 def _draw_arm(f: _Frame, arm: ArmCurves, colour: str, seeds, band, x_end: float) -> list[str]:
     out = []
-    if band is not None and band[0].size:
+    if band is not None and band[0].size >= MIN_BAND_EVALS:
         x, _, lo, hi = band
         poly = f.points(np.concatenate([x, x[::-1]]), np.concatenate([hi, lo[::-1]]))
         out.append(f'<polygon class="mean-band" points="{poly}" fill="{colour}" fill-opacity="0.18" stroke="none">'
                    f'<title>{escape(arm.name)}: 95% interval of the mean</title></polygon>')
+    elif band is not None and band[0].size:
+        for x, m, lo, hi in zip(*band):
+            if not (lo < hi):
+                continue
+            px = f.px(x)
+            out.append(f'<path class="mean-errorbar" d="M{px:.1f},{f.py(hi):.1f} V{f.py(lo):.1f} M{px - 4:.1f},'
+                       f'{f.py(hi):.1f} H{px + 4:.1f} M{px - 4:.1f},{f.py(lo):.1f} H{px + 4:.1f}" stroke="{colour}" '
+                       f'stroke-width="1.4" fill="none"><title>{escape(arm.name)}: 95% interval of the mean at '
+                       f'{format_steps(x)}: [{format_value(lo)}, {format_value(hi)}]</title></path>')
     for i, (s, x, y) in enumerate(seeds):
         if not x.size:
             continue
@@ -363,12 +474,16 @@ def _draw_arm(f: _Frame, arm: ArmCurves, colour: str, seeds, band, x_end: float)
     return out
 
 
-def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
-    """Each check's reference where it applies, over the data."""
-    return _draw_steps(f, chart, colours) + _draw_thresholds(f, chart) + _draw_points(f, chart, colours)
+def _draw_refs(f: _Frame, chart: Chart, colours: Mapping[str, str], occ: "_Occupied | None" = None) -> list[str]:
+    """Each check's reference where it applies, over the data; labels where the curves are not."""
+    occ = occ if occ is not None else _Occupied()
+    return _draw_steps(f, chart, colours, occ) + _draw_thresholds(f, chart, occ) + _draw_points(f, chart, colours)
 
 
-def _draw_steps(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str]:
+LABEL_SIZE = 9.0
+
+
+def _draw_steps(f: _Frame, chart: Chart, colours: Mapping[str, str], occ: "_Occupied") -> list[str]:
     """Steps to threshold: the band of env steps (vertical), the paper's and our medians."""
     out = []
     bottom = f.top + f.h
@@ -389,14 +504,18 @@ def _draw_steps(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[str
             dash_attr = f' stroke-dasharray="{dash}"' if dash else ""
             out.append(f'<line class="{cls}" x1="{xx:.1f}" y1="{f.top:.1f}" x2="{xx:.1f}" y2="{bottom:.1f}" stroke="{stroke}" '
                        f'stroke-width="1.4"{dash_attr}><title>{escape(s.check)}: {what} {shown}</title></line>')
-            anchor = "end" if xx > f.left + f.w - 40 else "start"
-            dy = 10 if cls.endswith("paper") else 20
-            out.append(f'<text class="xmark-label" x="{xx + (-2 if anchor == "end" else 2):.1f}" y="{f.top + dy:.1f}" '
-                       f'text-anchor="{anchor}" fill="{stroke}" font-size="9">{"paper" if dy == 10 else "ours"} {shown}</text>')
+            text = f"{'paper' if cls.endswith('paper') else 'ours'} {shown}"
+            w = text_width(text, LABEL_SIZE)
+            tops = (f.top + 10, f.top + 20, f.top + 30)
+            bottoms = (bottom - 4, bottom - 14, bottom - 24)
+            cands = [(xx + 2, y, "start") for y in tops + bottoms] + [(xx - 2, y, "end") for y in tops + bottoms]
+            tx, ty, anchor = occ.place(cands, w, LABEL_SIZE, (f.left, f.top, f.left + f.w, bottom))
+            out.append(f'<text class="xmark-label" x="{tx:.1f}" y="{ty:.1f}" text-anchor="{anchor}" fill="{stroke}" '
+                       f'font-size="9">{text}</text>')
     return out
 
 
-def _draw_thresholds(f: _Frame, chart: Chart) -> list[str]:
+def _draw_thresholds(f: _Frame, chart: Chart, occ: "_Occupied") -> list[str]:
     """At-least thresholds (and steps checks' return thresholds) across the plot, one line a level."""
     out = []
     merged: dict[float, list[Threshold]] = {}
@@ -409,7 +528,12 @@ def _draw_thresholds(f: _Frame, chart: Chart) -> list[str]:
         out.append(f'<line class="threshold" x1="{f.left:.1f}" y1="{y:.1f}" x2="{f.left + f.w:.1f}" y2="{y:.1f}" '
                    f'stroke="{THRESHOLD_COLOUR}" stroke-width="1.3" stroke-dasharray="6 3">'
                    f'<title>{escape(t.check)}: {escape(t.label)}</title></line>')
-        out.append(f'<text class="threshold-label" x="{f.left + f.w - 2:.1f}" y="{y - 3:.1f}" text-anchor="end" '
+        w = text_width(t.label, LABEL_SIZE)
+        right, left, mid = f.left + f.w - 2, f.left + 2, f.left + f.w / 2
+        cands = [(right, y - 3, "end"), (right, y + 10, "end"), (left, y - 3, "start"), (left, y + 10, "start"),
+                 (mid, y - 3, "middle"), (mid, y + 10, "middle")]
+        tx, ty, anchor = occ.place(cands, w, LABEL_SIZE, (f.left, f.top, f.left + f.w, f.top + f.h))
+        out.append(f'<text class="threshold-label" x="{tx:.1f}" y="{ty:.1f}" text-anchor="{anchor}" '
                    f'fill="{THRESHOLD_COLOUR}" font-size="9">{escape(t.label)}</text>')
     return out
 
@@ -444,77 +568,164 @@ def _draw_points(f: _Frame, chart: Chart, colours: Mapping[str, str]) -> list[st
     return out
 
 
-def _legend(chart: Chart, arms, x0: float, y0: float, width: float) -> list[str]:
-    """One block per arm (mean and band; the seeds by number, in their shades; diverged ones
-    crossed), then the official curves and the reference marks present."""
-    out = ['<g class="legend">']
-    y = y0
-    line_h = 12
+LEGEND_LINE = 12.0
+LEGEND_SIZE = 10.0
+SEED_SIZE = 9.0
+SWATCH = 20.0
+"""The swatch's column: a row's text starts this far right of its x."""
 
-    def row(swatch: str, text: str, cls: str = "legend-label") -> None:
-        nonlocal y
-        out.append(swatch.format(x=x0, y=y - 3, x2=x0 + 16))
-        out.append(f'<text class="{cls}" x="{x0 + 20:.1f}" y="{y:.1f}">{escape(text)}</text>')
-        y += line_h
+
+@dataclass
+class _Row:
+    """One legend line: a swatch (an SVG fragment with {x}, {y}, {x2}) and its text, or a line of
+    seed numbers (``seeds``: (text, colour, seed) each, in their shades)."""
+    swatch: str
+    text: str = ""
+    cls: str = "legend-label"
+    seeds: list[tuple[str, str, str]] = field(default_factory=list)
+    lead: str = ""
+
+    def width(self) -> float:
+        if self.seeds:
+            words = [self.lead.strip()] if self.lead else []
+            return SWATCH + text_width(" ".join(words + [t for t, _, _ in self.seeds]), SEED_SIZE)
+        return SWATCH + text_width(self.text, LEGEND_SIZE)
+
+
+def _legend_rows(chart: Chart, arms, width: float) -> list[_Row]:
+    """Every drawn series and mark, in ``width`` px a row (long texts wrapped at spaces, seed
+    numbers wrapped onto as many rows as they need): one block per arm (its mean and interval, its
+    seeds by number in their shades, diverged ones marked), the official curves and their mean,
+    then the reference marks present."""
+    rows: list[_Row] = []
+    text_w = max(width - SWATCH, 40.0)
+
+    def add(swatch: str, text: str, cls: str = "legend-label") -> None:
+        for i, line in enumerate(wrap_text(text, text_w, LEGEND_SIZE)):
+            rows.append(_Row(swatch if i == 0 else "", line, cls))
 
     for arm, colour, seeds, band in arms:
         n = sum(1 for s, _, _ in seeds if s.status in COUNTED)
-        mean_txt = f"{arm.name}: mean of {n} seeds, 95% CI" if band is not None else f"{arm.name}"
-        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{colour}" stroke-width="2.4"/>', mean_txt)
-        per_line = max(1, int((width - 20) // 30))
-        for k in range(0, len(seeds), per_line):
-            chunk = seeds[k:k + per_line]
-            parts = []
-            for j, (s, _, _) in enumerate(chunk):
-                c = shade(colour, k + j, len(seeds))
-                mark = "" if s.status == "ok" else ("\u2020" if s.status == "diverged" else "*")
-                parts.append(f'<tspan class="legend-seed" fill="{c}" data-seed="{escape(str(s.seed))}">'
-                             f'{escape(str(s.label or s.seed))}{mark}</tspan>')
-            lead = "seeds " if k == 0 else ""
-            out.append(f'<text x="{x0 + 20:.1f}" y="{y:.1f}" font-size="9">{lead}{" ".join(parts)}</text>')
-            y += line_h
+        if band is not None:
+            bars = band[0].size < MIN_BAND_EVALS
+            mean_txt = f"{arm.name}: mean of {n} seeds, 95% CI" + (" (bars)" if bars else "")
+        else:
+            mean_txt = arm.name
+        add(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{colour}" stroke-width="2.4"/>', mean_txt)
+        tokens = []
+        for j, (s, _, _) in enumerate(seeds):
+            mark = "" if s.status == "ok" else ("\u2020" if s.status == "diverged" else "*")
+            tokens.append((f"{s.label or s.seed}{mark}", shade(colour, j, len(seeds)), str(s.seed)))
+        line: list[tuple[str, str, str]] = []
+        first = True
+        for tok in tokens:
+            if line and _Row("", seeds=line + [tok], lead="seeds " if first else "").width() > width:
+                rows.append(_Row("", seeds=line, lead="seeds " if first else "", cls="legend-seeds"))
+                first, line = False, []
+            line.append(tok)
+        if line:
+            rows.append(_Row("", seeds=line, lead="seeds " if first else "", cls="legend-seeds"))
     if any(s.status == "diverged" for _, _, seeds, _ in arms for s, _, _ in seeds):
-        row(f'<path d="M{{x}},{{y}} m4,-4 l8,8 m0,-8 l-8,8" stroke="{DIVERGED_COLOUR}" stroke-width="1.6"/>',
+        add(f'<path d="M{{x}},{{y}} m4,-4 l8,8 m0,-8 l-8,8" stroke="{DIVERGED_COLOUR}" stroke-width="1.6"/>',
             "\u2020 diverged: counted at its last value")
     if any(s.status not in COUNTED for _, _, seeds, _ in arms for s, _, _ in seeds):
-        row('<line x1="{x}" y1="{y}" x2="{x2}" y2="{y}" stroke="#777" stroke-dasharray="2 2"/>', "* not read by the checks")
+        add('<line x1="{x}" y1="{y}" x2="{x2}" y2="{y}" stroke="#777" stroke-dasharray="2 2"/>', "* not read by the checks")
     for off in chart.official:
-        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{OFFICIAL_COLOUR}" stroke-width="1"/>', off.label,
+        add(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{OFFICIAL_COLOUR}" stroke-width="1"/>', off.label,
             "legend-label legend-official")
+        if len(off.curves) > 1 and any(np.asarray(x).size > 1 for x, _ in off.curves):
+            add(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{OFFICIAL_MEAN_COLOUR}" stroke-width="1.6" '
+                f'stroke-dasharray="5 2"/>', f"{off.label.split(',')[0]}: mean", "legend-label legend-official-mean")
     if any(p.value is not None for p in chart.points):
-        row('<path d="M{x},{y} m8,-5 l5,5 l-5,5 l-5,-5 z" fill="white" stroke="#222"/>', "expected at a check's budget, band")
+        window = any(p.x_start is not None for p in chart.points)
+        add('<path d="M{x},{y} m8,-5 l5,5 l-5,5 l-5,-5 z" fill="white" stroke="#222"/>',
+            "expected at a check's budget, band" + ("; a line: over its window" if window else ""))
     if any(p.observed for p in chart.points):
-        row('<g transform="translate({x},{y})"><line x1="8" y1="-5" x2="8" y2="5" stroke="#444" stroke-width="2"/>'
+        add('<g transform="translate({x},{y})"><line x1="8" y1="-5" x2="8" y2="5" stroke="#444" stroke-width="2"/>'
             '<circle cx="8" cy="0" r="2.5" fill="#444"/></g>', "ours, 95% interval")
     if chart.thresholds:
-        row(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{THRESHOLD_COLOUR}" stroke-dasharray="6 3"/>',
+        add(f'<line x1="{{x}}" y1="{{y}}" x2="{{x2}}" y2="{{y}}" stroke="{THRESHOLD_COLOUR}" stroke-dasharray="6 3"/>',
             "threshold: at-least gate, steps check")
     if chart.steps:
-        row('<rect x="{x}" y="{y}" width="16" height="7" transform="translate(0,-3.5)" fill="#888" fill-opacity="0.2"/>',
+        add('<rect x="{x}" y="{y}" width="16" height="7" transform="translate(0,-3.5)" fill="#888" fill-opacity="0.2"/>',
             "steps band; paper / our median")
+    return rows
+
+
+def _legend(rows: list[_Row], x0: float, y0: float, columns: int = 1, col_w: float = 0.0) -> list[str]:
+    """The rows, top to bottom in ``columns`` columns ``col_w`` px apart (an arm's block kept whole
+    where it can be)."""
+    out = ['<g class="legend">']
+    per_col = math.ceil(len(rows) / max(columns, 1))
+    for i, r in enumerate(rows):
+        x = x0 + (i // per_col) * col_w
+        y = y0 + (i % per_col) * LEGEND_LINE
+        if r.swatch:
+            out.append(r.swatch.format(x=f"{x:.1f}", y=f"{y - 3:.1f}", x2=f"{x + 16:.1f}"))
+        if r.seeds:
+            parts = [f'<tspan class="legend-seed" fill="{c}" data-seed="{escape(seed)}">{escape(t)}</tspan>'
+                     for t, c, seed in r.seeds]
+            out.append(f'<text x="{x + SWATCH:.1f}" y="{y:.1f}" font-size="9">{r.lead}{" ".join(parts)}</text>')
+        else:
+            out.append(f'<text class="{r.cls}" x="{x + SWATCH:.1f}" y="{y:.1f}">{escape(r.text)}</text>')
     out.append("</g>")
     return out
 
 
+RIGHT_LEGEND = 200.0
+"""Width of the legend column right of the plot, where every row fits in it."""
+
+
+def _legend_layout(chart: Chart, arms, top: float) -> tuple[str, list[_Row], int, float, float]:
+    """("right" | "below" | "none", rows, columns, column width, legend height)."""
+    if not chart.legend:
+        return "none", [], 1, 0.0, 0.0
+    if chart.width >= 480:
+        rows = _legend_rows(chart, arms, RIGHT_LEGEND - 14)
+        unwrapped = [r for r in _legend_rows(chart, arms, 10_000) if not r.seeds]
+        fits = len([r for r in rows if not r.seeds]) == len(unwrapped) and all(r.width() <= RIGHT_LEGEND - 14
+                                                                               for r in rows)
+        if fits and LEGEND_LINE * len(rows) <= chart.height - top - 20:
+            return "right", rows, 1, 0.0, LEGEND_LINE * len(rows)
+    avail = chart.width - 20.0
+    rows = _legend_rows(chart, arms, avail)
+    col_w = max((r.width() for r in rows), default=0.0) + 14.0
+    columns = max(1, min(len(rows), int((avail + 14.0) // col_w))) if col_w > 0 else 1
+    per_col = math.ceil(len(rows) / columns) if rows else 0
+    return "below", rows, columns, col_w, LEGEND_LINE * per_col + 8.0
+
+
 def chart_svg(chart: Chart) -> str:
-    """One task's learning curves: see the module docstring for what is drawn."""
+    """One task's learning curves: see the module docstring for what is drawn. The legend goes
+    right of the plot where every row fits there (measured with :func:`text_width`), else below
+    it in as many columns as fit, the SVG growing by its height: nothing is drawn past the edges."""
     arms, x_end = _prepared(chart)
     x_rng, y_rng = _ranges(chart, arms, x_end)
-    legend_right = chart.legend and chart.width >= 480
     top = 22.0 if chart.title else 10.0
     left, bottom = 58.0, 34.0
-    right = 190.0 if legend_right else 10.0
-    n_legend = sum(2 + len(a[2]) // 12 for a in arms) + 5
-    below = 0.0 if legend_right or not chart.legend else min(12.0 * n_legend, chart.height * 0.4)
-    f = _Frame(x_rng, y_rng, left, top, chart.width - left - right, chart.height - top - bottom - below)
+    where, rows, columns, col_w, legend_h = _legend_layout(chart, arms, top)
+    right = RIGHT_LEGEND if where == "right" else 10.0
+    below = legend_h if where == "below" else 0.0
+    height = chart.height + below
+    f = _Frame(x_rng, y_rng, left, top, chart.width - left - right, chart.height - top - bottom)
     uid = _uid(chart.title, [(a.name, [(s.seed, len(np.asarray(s.x))) for s in a.seeds]) for a in chart.arms], x_rng, y_rng)
-    out = _open_svg(chart.width, chart.height, chart.title)
+    out = _open_svg(chart.width, int(math.ceil(height)), chart.title)
     out.append(f'<defs><clipPath id="{uid}"><rect x="{f.left:.1f}" y="{f.top:.1f}" width="{f.w:.1f}" height="{f.h:.1f}"/>'
                '</clipPath></defs>')
     out += f.axes(chart.x_label, chart.y_label)
-    if not any(x.size for _, _, seeds, _ in arms for _, x, _ in seeds):
+    if not chart.official and not any(x.size for _, _, seeds, _ in arms for _, x, _ in seeds):
         out.append(f'<text class="empty" x="{f.left + f.w / 2:.1f}" y="{f.top + f.h / 2:.1f}" text-anchor="middle" '
                    'fill="#888">no evaluations yet</text>')
+    occ = _Occupied()
+    for off in chart.official:
+        curves = [_finite(x, y) for x, y in off.curves]
+        for x, y in curves:
+            occ.add_line(f, x, y)
+    for _, _, seeds, band in arms:
+        for _, x, y in seeds:
+            occ.add_line(f, x, y)
+        if band is not None and band[0].size:
+            occ.add_line(f, band[0], band[1])
     out.append(f'<g class="data" clip-path="url(#{uid})">')
     out += _draw_official(f, chart)
     colours = {}
@@ -522,12 +733,11 @@ def chart_svg(chart: Chart) -> str:
         colours[arm.name] = colour
         out += _draw_arm(f, arm, colour, seeds, band, x_end)
     out.append("</g>")
-    out += _draw_refs(f, chart, colours)
-    if chart.legend:
-        if legend_right:
-            out += _legend(chart, arms, chart.width - right + 10, top + 8, right - 14)
-        else:
-            out += _legend(chart, arms, left, chart.height - below + 4, chart.width - left)
+    out += _draw_refs(f, chart, colours, occ)
+    if where == "right":
+        out += _legend(rows, chart.width - right + 10, top + 8)
+    elif where == "below":
+        out += _legend(rows, 10.0, chart.height + 4, columns, col_w)
     out.append("</svg>")
     return "\n".join(out) + "\n"
 
@@ -624,9 +834,11 @@ def interval_estimates_svg(estimates: Mapping[str, Mapping[str, tuple[float, flo
             out.append(f'<line class="point" x1="{f.px(p):.1f}" y1="{y - 7:.1f}" x2="{f.px(p):.1f}" y2="{y + 7:.1f}" '
                        f'stroke="{colour}" stroke-width="2.5"/>')
         out.append("</g>")
-    for i, arm in enumerate(arms):
+    for i, arm in enumerate(arms):  # cut to the label column, the whole name in its tooltip
+        shown = wrap_text(arm, left - 8)[0] if text_width(arm) > left - 8 else arm
+        shown = shown if shown == arm or shown.endswith("\u2026") else shown + "\u2026"
         out.append(f'<text class="arm-label" x="{left - 4:.1f}" y="{top + row_h * (i + 0.5) + 3:.1f}" text-anchor="end">'
-                   f'{escape(arm)}</text>')
+                   f'{escape(shown)}<title>{escape(arm)}</title></text>')
     out.append("</svg>")
     return "\n".join(out) + "\n"
 
@@ -653,6 +865,9 @@ def performance_profile_svg(profiles: Mapping[str, tuple[ArrayLike, ArrayLike, A
                    f'<title>{escape(arm)}</title></polyline>')
         y = f.top + 10 + 14 * i
         out.append(f'<line x1="{width - 160:.1f}" y1="{y - 3:.1f}" x2="{width - 144:.1f}" y2="{y - 3:.1f}" stroke="{colour}" stroke-width="2"/>')
-        out.append(f'<text class="legend-label" x="{width - 140:.1f}" y="{y:.1f}">{escape(arm)}</text>')
+        shown = wrap_text(arm, 136)[0] if text_width(arm) > 136 else arm
+        shown = shown if shown == arm or shown.endswith("\u2026") else shown + "\u2026"
+        out.append(f'<text class="legend-label" x="{width - 140:.1f}" y="{y:.1f}">{escape(shown)}'
+                   f'<title>{escape(arm)}</title></text>')
     out.append("</svg>")
     return "\n".join(out) + "\n"

@@ -235,3 +235,110 @@ def test_aggregate_figures():
     prof = {"drqv2": ([0, 1, 2], [1.0, 0.5, 0.0], [1.0, 0.3, 0.0], [1.0, 0.7, 0.0])}
     root = parse(svg.performance_profile_svg(prof, "p"))
     assert len(all_of(root, "polyline", "profile")) == 1 and len(all_of(root, "polygon", "profile-band")) == 1
+
+
+# ----------------------------------------------------------------------------- issue 28, item 7
+def _texts(root):
+    return [t for t in root.iter("{%s}text" % NS["s"])]
+
+
+def test_the_legend_fits_the_svg_width_measured():
+    """A derived arm's name beside two others and the official curves: the legend moves below the
+    plot and every text's estimated extent stays inside the SVG's 640 px."""
+    official = svg.Official("DrQ-v2 official, 10 seeds", [([0, 1000, 2000, 3000], [0, 5, 9, 12])] * 3, "x")
+    chart = svg.Chart("t", [seeds("drqv2", [1, 2, 3]), seeds("drqv2+action_repeat=4+lr=3e-4+feature_dim=100", [2, 3]),
+                            seeds("sac", [4, 5])], official=[official])
+    root = parse(svg.chart_svg(chart))
+    width, height = float(root.get("width")), float(root.get("height"))
+    _, _, _, bottom = plot_box(root)
+    legend = root.find("s:g[@class='legend']", NS)
+    for t in legend.iter("{%s}text" % NS["s"]):
+        text = "".join(t.itertext())
+        x = float(t.get("x"))
+        assert x >= 0 and x + svg.text_width(text, float(t.get("font-size") or 10)) <= width, text
+        assert bottom < float(t.get("y")) <= height  # below the plot, inside the SVG
+    assert height > 330  # the SVG grew by the legend's height instead of squeezing the plot
+
+
+def test_a_short_legend_stays_right_of_the_plot():
+    root = parse(svg.chart_svg(svg.Chart("t", [seeds("redq", [1, 2, 3])])))
+    left, _, right, _ = plot_box(root)
+    legend = root.find("s:g[@class='legend']", NS)
+    assert all(float(t.get("x")) > right for t in legend.iter("{%s}text" % NS["s"]))
+    assert root.get("height") == "330"
+
+
+def test_every_drawn_series_has_a_legend_entry_the_official_mean_included():
+    official = svg.Official("DrQ-v2 official, 10 seeds", [([0, 1000, 2000, 3000], [0, 5, 9, 12])] * 3, "x")
+    root = parse(svg.chart_svg(svg.Chart("t", [seeds("drqv2", [1, 2, 3])], official=[official])))
+    assert len(all_of(root, "polyline", "official-mean")) == 1
+    legend = root.find("s:g[@class='legend']", NS)
+    labels = ["".join(t.itertext()) for t in legend.iter("{%s}text" % NS["s"])]
+    assert "DrQ-v2 official: mean" in labels and "DrQ-v2 official, 10 seeds" in labels
+
+
+@pytest.mark.parametrize("evals,band", [(2, False), (3, True)])
+def test_intervals_are_bands_from_three_evaluations_else_error_bars(evals, band):
+    steps = tuple(range(0, 1000 * evals, 1000))
+    root = parse(svg.chart_svg(svg.Chart("t", [seeds("drqv2", [100, 140, 190], steps=steps)])))
+    assert bool(all_of(root, "polygon", "mean-band")) == band
+    bars = all_of(root, "path", "mean-errorbar")
+    assert (len(bars) == evals - 1) != band  # at x=0 every seed is 0: no interval to draw there
+    legend = root.find("s:g[@class='legend']", NS)
+    assert any("95% CI" in (t.text or "") and ("(bars)" in t.text) != band for t in legend.iter("{%s}text" % NS["s"]))
+
+
+def test_error_bars_do_not_squash_the_curves():
+    """Two seeds (t at 1 degree of freedom: 12.7) at two evaluations: the interval may not stretch
+    the y axis to many times the data's range."""
+    root = parse(svg.chart_svg(svg.Chart("t", [seeds("drqv2", [100, 300], steps=(0, 1000))])))
+    _, _, _, ys = axis_maps(root)
+    assert ys[-1][0] - ys[0][0] <= 2 * 300
+
+
+def _box(t, size=9.0):
+    x, y = float(t.get("x")), float(t.get("y"))
+    w = svg.text_width(t.text, size)
+    x0 = {"end": x - w, "middle": x - w / 2}.get(t.get("text-anchor"), x)
+    return x0, y - size, x0 + w, y + 2
+
+
+def _curve_points(root):
+    out = []
+    for line in all_of(root, "polyline", "seed") + all_of(root, "polyline", "mean"):
+        p = pts(line)
+        for (x0, y0), (x1, y1) in zip(p, p[1:]):
+            out += [(x0 + k / 20 * (x1 - x0), y0 + k / 20 * (y1 - y0)) for k in range(21)]
+    return out
+
+
+def test_the_threshold_label_avoids_the_curves():
+    """The curves settle just above the gate on the right, where the label used to sit."""
+    arm = svg.ArmCurves("redq", [svg.SeedCurve(i, [0, 1000, 2000, 3000], [0, 101 + i, 103 + i, 103 + i]) for i in range(3)])
+    chart = svg.Chart("t", [arm], thresholds=[svg.Threshold("gate", "redq", 100.0, ">= 100 (gate)")])
+    root = parse(svg.chart_svg(chart))
+    (label,) = all_of(root, "text", "threshold-label")
+    x0, y0, x1, y1 = _box(label)
+    assert not [p for p in _curve_points(root) if x0 <= p[0] <= x1 and y0 <= p[1] <= y1]
+    left, top, right, bottom = plot_box(root)
+    assert left <= x0 and x1 <= right and top <= y0 and y1 <= bottom
+
+
+def test_report_draws_the_papers_curves_for_every_task_before_our_runs(tmp_path):
+    """drqv2's paper tier with one task run: each of its 24 tasks gets a chart, the 23 others the
+    official curves alone (before, 23 said "No chart")."""
+    import protocols
+
+    for seed in range(2):
+        write_run(tmp_path, "drqv2", "paper", "drqv2", "cartpole_swingup", seed, flat_curve(800.0, 100_000, 20_000))
+    tier = tmp_path / "drqv2" / "paper"
+    report = rep.write(tier)
+    charts = figures.task_charts(report, rep.collect(tier))
+    tasks = protocols.load_paper("drqv2").tiers["paper"].tasks
+    assert set(charts) == set(tasks) and len(tasks) == 24
+    only = charts["walker_walk"]
+    assert only.arms == [] and len(only.official) == 1 and "no run of ours yet" in only.title
+    root = parse(svg.chart_svg(only))
+    assert len(all_of(root, "polyline", "official")) == 10 and not all_of(root, "polyline", "seed")
+    md = (tier / "report.md").read_text()
+    assert "No chart" not in md and "report_svg/walker_walk.svg" in md

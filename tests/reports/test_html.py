@@ -122,3 +122,60 @@ def test_report_html_renders_in_chromium(tmp_path):
     assert 'class="sorted-desc"' in table
     verdicts = re.findall(r"<td><b>(\w+)</b>", table)
     assert len(verdicts) == len(report["checks"]) and verdicts == sorted(verdicts, reverse=True)
+
+
+MEASURE = r"""<script>(function(){
+  var out = [];
+  document.querySelectorAll('figure.chart svg').forEach(function(svg){
+    var r = svg.getBoundingClientRect(), min = 1e9, outside = [];
+    svg.querySelectorAll('text').forEach(function(t){
+      var b = t.getBoundingClientRect();
+      if (!(b.height > 0)) return;
+      min = Math.min(min, b.height);
+      if (b.left < r.left - 1 || b.right > r.right + 1 || b.top < r.top - 1 || b.bottom > r.bottom + 1)
+        outside.push(t.textContent.slice(0, 40));
+    });
+    out.push(svg.parentNode.getAttribute('data-chart') + '|' + r.width.toFixed(0) + '|' + min.toFixed(1) + '|' +
+             outside.join('/'));
+  });
+  document.body.setAttribute('data-measure', out.join(';'));
+})();</script>"""
+
+
+@needs_chromium
+def test_charts_are_readable_at_a_laptops_width_and_nothing_leaves_its_svg(tmp_path):
+    """Issue 28: at 1280 px report.html drew charts with about 7-px text and legends ran off the
+    SVG. Measured in Chromium at 1280 px: every chart at least 800 px wide, its smallest text at
+    least 12 px tall, and no text outside its SVG (a long derived arm's name included)."""
+    tier = sweep(tmp_path / "runs")
+    from protocols import variants
+    from replications import PAPERS
+
+    record = variants.from_cli(PAPERS["drqv2"].protocol(), ["agent.lr=3e-4", "env.action_repeat=4"], None).record("drqv2")
+    for seed in range(2):
+        write_run(tmp_path / "runs", "drqv2", "nightly", "drqv2+action_repeat=4+lr=3e-4", "cartpole_balance", seed,
+                  flat_curve(900.0 + seed, 100_000, 20_000), derived=record, budget=100_000)
+    rep.write(tier)
+    page = (tier / "report.html").read_text().replace("</body>", MEASURE + "</body>")
+    probe = tier / "measure.html"
+    probe.write_text(page)
+    exe = _chromium()
+    cmd = [exe, "--headless", "--disable-gpu", "--no-first-run", "--no-default-browser-check",
+           f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,2000", "--virtual-time-budget=5000",
+           "--dump-dom", probe.resolve().as_uri()]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        cmd.insert(1, "--no-sandbox")
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    measured = re.search(r'data-measure="([^"]*)"', p.stdout).group(1).split(";")
+    assert len(measured) == len(list((tier / "report_svg").glob("*.svg")))
+    for entry in measured:
+        name, width, min_text, outside = entry.split("|")
+        assert float(width) >= 800, entry
+        assert float(min_text) >= 12.0, entry
+        assert outside == "", entry
+    shot = tmp_path / "shot.png"
+    cmd[cmd.index("--dump-dom")] = f"--screenshot={shot}"
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert int.from_bytes(shot.read_bytes()[16:20], "big") == 1280  # the PNG's width: the laptop's
