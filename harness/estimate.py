@@ -5,10 +5,13 @@ trainer is built at a tiny budget, stepped through a short seed phase (the secon
 rendering and acting included, its first half not counted: the first reset,
 rendering and caches warm up there) and then a few gradient updates (after one
 to warm up) (the seconds per update, beyond
-the env steps taken meanwhile), with the thread count a run of this sweep will have. Measurements
-are cached per machine, device, package versions, threads and resolved settings
-(``$REPLICATE_CACHE``, default ``~/.cache/replicate-rl/estimates.json``), so a second plan costs
-nothing. A run's time is then::
+the env steps taken meanwhile), with the thread count a run of this sweep will have. Each figure
+is a median over several samples (a sample per step or update), kept with its spread, the 1-min
+load average and the date (issue 28: one noisy sample read "13 s an update" where the benchmark
+measured 0.6-2 s). Measurements are cached per machine, device, package versions, threads and
+resolved settings (``$REPLICATE_CACHE``, default ``~/.cache/replicate-rl/estimates.json``) and
+reused only while they are younger than ``CACHE_MAX_AGE_S`` and the machine's load is comparable
+(``comparable_load``); the plan prints each figure's age and conditions. A run's time is then::
 
     env_steps x s/frame + updates x s/update + evaluations x eval_episodes x EPISODE_FRAMES x s/frame
 
@@ -37,8 +40,15 @@ MEASURE_SECONDS = 30.0
 """Wall-clock cap of one arm's measurement (trainer construction not counted)."""
 SEED_AGENT_STEPS = 32
 """Agent steps of the measurement's seed phase (before its first update), at most the run's own."""
-UPDATES = 3
+UPDATES = 5
+"""Updates timed after the warm-up one (each a sample), within MEASURE_SECONDS."""
 MAX_ARMS = 4
+CACHE_MAX_AGE_S = 3 * 86400.0
+"""A cached measurement older than this is measured again (code, drivers and neighbours change)."""
+LOAD_RATIO = 2.0
+"""Loads are comparable while (load + 1) differ by at most this factor: 3 and 5 are, 1 and 12 are not."""
+CONFIRM_DAYS = 7.0
+"""A real start estimated over this many days asks for confirmation on a terminal (``--yes`` skips)."""
 """Arms measured; any others take the mean of those measured."""
 
 
@@ -55,6 +65,51 @@ class Measurement:
     cached: bool = False
     update_bound: bool = False
     """True when ``update_s`` is the warm-up update's (first-call costs included: an upper bound)."""
+    update_samples: tuple[float, ...] = ()
+    """Seconds of each timed update (``update_s`` is their median)."""
+    frame_samples: tuple[float, ...] = ()
+    """Seconds per frame of each timed seed-phase step (after the warm-up half)."""
+    load: float | None = None
+    """The 1-min load average when the measurement started; None: not recorded (never reused)."""
+    at: float | None = None
+    """When, in seconds since the epoch (``measured`` says it for people)."""
+    cores: int | None = None
+    remeasured: str = ""
+    """Why a cached figure was not reused ("it was 4 days old", "at load 1.2, now 9.8"), or ""."""
+
+    def spread(self, samples: tuple[float, ...]) -> tuple[float, float] | None:
+        return (min(samples), max(samples)) if len(samples) > 1 else None
+
+
+def load_average() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (OSError, AttributeError):
+        return None
+
+
+def now() -> float:
+    return time.time()
+
+
+def comparable_load(then: float | None, current: float | None) -> bool:
+    """Two load averages a timing taken at one is good for at the other (LOAD_RATIO)."""
+    if then is None or current is None:
+        return False
+    lo, hi = sorted((then + 1.0, current + 1.0))
+    return hi <= LOAD_RATIO * lo
+
+
+def stale_reason(m: "Measurement", current_load: float | None, t: float) -> str:
+    """Why the cached ``m`` must not be reused now, or "" when it may be."""
+    if m.at is None or m.load is None:
+        return "the cached one has no recorded conditions"
+    age = t - m.at
+    if age > CACHE_MAX_AGE_S or age < -60:
+        return f"the cached one was {duration(max(age, 0.0))} old"
+    if not comparable_load(m.load, current_load):
+        return f"the cached one was taken at load {m.load:.1f}, now {current_load if current_load is not None else '?'}"
+    return ""
 
 
 def cache_path() -> Path:
@@ -87,6 +142,7 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
     most = SEED_AGENT_STEPS * int(spec.settings["env"].get("action_repeat", 1))
     seed = min(int(run.get("seed_frames", 0) or 0), most) or most
     run.update(seed_frames=seed, random_steps=min(int(run.get("random_steps", 0) or 0), seed))
+    load, at = load_average(), now()
     with tempfile.TemporaryDirectory(prefix="replicate-estimate-") as tmp, _threads(threads):
         small = replace(spec, budget=seed + 20_000, settings={**spec.settings, "run": run}, run_dir=tmp)
         trainer = build_trainer(small)
@@ -100,24 +156,30 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
                     seen.append((trainer.env_steps - f, time.perf_counter() - t))
             late = seen[len(seen) // 2:] or seen
             frame_s = sum(t for _, t in late) / max(1, sum(f for f, _ in late))
+            frame_samples = tuple(round(t / f, 6) for f, t in late if f)
             u_first, tw, fw = trainer.updates, time.perf_counter(), trainer.env_steps
             while trainer.updates <= u_first and time.perf_counter() - start < max_s:  # one update to warm up
                 trainer.step()
             t1, frames1, u0 = time.perf_counter(), trainer.env_steps, trainer.updates
             warm = (u0 - u_first, max(0.0, (t1 - tw) - (frames1 - fw) * frame_s))
+            samples: list[float] = []  # one per step that updated: its time beyond its frames, per update
             while trainer.updates < u0 + UPDATES and time.perf_counter() - start < max_s:
+                t, f, u = time.perf_counter(), trainer.env_steps, trainer.updates
                 trainer.step()
-            t2 = time.perf_counter()
+                if trainer.updates > u:
+                    dt = time.perf_counter() - t - (trainer.env_steps - f) * frame_s
+                    samples += [max(0.0, dt) / (trainer.updates - u)] * (trainer.updates - u)
             updates = trainer.updates - u0
-            frames2 = trainer.env_steps - frames1
             bound = not updates
-            if updates:
-                update_s = max(0.0, (t2 - t1) - frames2 * frame_s) / updates
+            if samples:
+                update_s = _median(samples)
             else:  # out of time after the warm-up: its update (first-call costs included) is an upper bound
                 update_s = warm[1] / warm[0] if warm[0] else None
         finally:
             trainer.close()
-    return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"), update_bound=bound)
+    return Measurement(frame_s, update_s, threads, time.strftime("%Y-%m-%dT%H:%M:%S%z"), update_bound=bound,
+                       update_samples=tuple(round(x, 6) for x in samples), frame_samples=frame_samples, load=load,
+                       at=at, cores=os.cpu_count())
 
 
 def measured(build_trainer, spec, threads: int) -> Measurement:
@@ -127,11 +189,19 @@ def measured(build_trainer, spec, threads: int) -> Measurement:
         cache = json.loads(path.read_text())
     except (OSError, ValueError):
         cache = {}
+    current, t = load_average(), now()
+    why = ""
     if isinstance(cache.get(key), dict):
         with contextlib.suppress(TypeError):
-            return Measurement(**{**cache[key], "cached": True})
+            entry = {k: tuple(v) if isinstance(v, list) else v for k, v in cache[key].items()}
+            old = Measurement(**{**entry, "cached": True})
+            why = stale_reason(old, current, t)
+            if not why:
+                return old
     m = measure(build_trainer, spec, threads)
-    cache[key] = {k: v for k, v in dataclasses.asdict(m).items() if k != "cached"}
+    m = replace(m, load=m.load if m.load is not None else current, at=m.at if m.at is not None else t,
+                cores=m.cores or os.cpu_count(), remeasured=why)
+    cache[key] = {k: v for k, v in dataclasses.asdict(m).items() if k not in ("cached", "remeasured")}
     with contextlib.suppress(OSError):
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
@@ -194,6 +264,12 @@ def estimate(runs: list, build_trainer, workers: int, backend: str) -> dict:
     return out
 
 
+def _median(xs: list[float]) -> float:
+    ys = sorted(xs)
+    n = len(ys)
+    return ys[n // 2] if n % 2 else 0.5 * (ys[n // 2 - 1] + ys[n // 2])
+
+
 def _mean(xs):
     xs = [x for x in xs if x is not None]
     return sum(xs) / len(xs) if xs else None
@@ -207,6 +283,38 @@ def duration(s: float) -> str:
     if s < 48 * 3600:
         return f"{s / 3600:.1f} h"
     return f"{s / 86400:.1f} days"
+
+
+def _range_of(samples: tuple[float, ...], scale: float = 1.0) -> str:
+    if len(samples) < 2:
+        return " (1 sample)" if samples else ""
+    return f" [{min(samples) * scale:.3g}-{max(samples) * scale:.3g} over {len(samples)}]"
+
+
+def describe(m: Measurement, t: float | None = None, current_load: float | None = None) -> str:
+    """One arm's figures with their spread and conditions: ``1.2 ms a frame [1.1-1.4 over 12], 0.61
+    s an update [0.55-0.8 over 5] (cached, measured 3.0 h ago, 2026-12-18T15:02, at load 4.2 on 2
+    cores; load now 3.9)``."""
+    t = now() if t is None else t
+    current_load = load_average() if current_load is None else current_load
+    frame = f"{m.frame_s * 1e3:.3g} ms a frame{_range_of(m.frame_samples, 1e3)}"
+    if m.update_s is None:
+        upd = "updates not measured in time"
+    else:
+        upd = f"{m.update_s:.3g} s an update" + (" (the warm-up update's: an upper bound)" if m.update_bound
+                                                else _range_of(m.update_samples))
+    when = m.measured or "?"
+    age = f"{duration(max(0.0, t - m.at))} ago, " if m.at is not None else ""
+    load = f" at load {m.load:.1f}" if m.load is not None else " (load not recorded)"
+    cores = f" on {m.cores} cores" if m.cores else ""
+    now_load = f"; load now {current_load:.1f}" if current_load is not None else ""
+    how = "cached, measured " if m.cached else "measured now" + (f" ({m.remeasured})" if m.remeasured else "") + ", "
+    return f"{frame}, {upd} ({how}{age}{when}{load}{cores}{now_load})"
+
+
+def confirm_needed(est: dict | None) -> bool:
+    """A real start whose estimate exceeds CONFIRM_DAYS on this machine."""
+    return bool(est and est.get("sweep_s") and est["sweep_s"] > CONFIRM_DAYS * 86400)
 
 
 def summary(runs: list, est: dict | None, workers: int, backend: str, device: str, tier: str) -> list[str]:
@@ -237,9 +345,7 @@ def summary(runs: list, est: dict | None, workers: int, backend: str, device: st
         return lines
     parts = []
     for arm, mm in est["per_arm"].items():
-        upd = "updates not measured in time" if mm.update_s is None else f"{mm.update_s:.3g} s an update" + (
-            " (the warm-up update's: an upper bound)" if mm.update_bound else "")
-        parts.append(f"{arm}: {mm.frame_s * 1e3:.3g} ms a frame, {upd} ({'cached' if mm.cached else 'measured now'})")
+        parts.append(f"{arm}: {describe(mm)}")
     lines.append("measured: " + "; ".join(parts))
     done = f" ({est['done']} finished, skipped)" if est["done"] else ""
     longest = max(est["run_s"], default=0.0)

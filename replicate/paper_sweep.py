@@ -53,6 +53,7 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
                    help="list every key --set can change (for --tier, --arms, --tasks) with its value and doc, and exit")
     p.add_argument("--plan-detail", action="store_true", help="list every run in the plan (default: a table "
                                                               "by arm and task when there are many)")
+    p.add_argument("--yes", action="store_true", help="start without asking when the estimate exceeds 7 days")
     p.add_argument("--no-estimate", action="store_true", help="skip the short measurement behind the wall-time "
                                                               "estimate")
     return p
@@ -158,6 +159,12 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
         print(line, file=plan_out, flush=True)
     if a.dry_run:
         return EXIT_OK
+    if estimate.confirm_needed(est) and not a.yes and sys.stdin.isatty():
+        answer = input(f"this sweep would take about {estimate.duration(est['sweep_s'])} on this machine; start it? "
+                       "[y/N] ")
+        if answer.strip().lower() not in ("y", "yes"):
+            print("replicate: not started (--yes starts without asking)", file=sys.stderr)
+            return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
     try:
