@@ -41,7 +41,9 @@ MEASURE_SECONDS = 30.0
 SEED_AGENT_STEPS = 32
 """Agent steps of the measurement's seed phase (before its first update), at most the run's own."""
 UPDATES = 5
-"""Updates timed after the warm-up one (each a sample), within MEASURE_SECONDS."""
+"""Updates timed after the warm-up one, within MEASURE_SECONDS."""
+MIN_SAMPLES = 3
+"""Steps with updates timed, each a sample (a REDQ step holds G updates: one sample)."""
 MAX_ARMS = 4
 CACHE_MAX_AGE_S = 3 * 86400.0
 """A cached measurement older than this is measured again (code, drivers and neighbours change)."""
@@ -66,7 +68,7 @@ class Measurement:
     update_bound: bool = False
     """True when ``update_s`` is the warm-up update's (first-call costs included: an upper bound)."""
     update_samples: tuple[float, ...] = ()
-    """Seconds of each timed update (``update_s`` is their median)."""
+    """Seconds an update in each timed step that updated (``update_s`` is their median)."""
     frame_samples: tuple[float, ...] = ()
     """Seconds per frame of each timed seed-phase step (after the warm-up half)."""
     load: float | None = None
@@ -163,12 +165,13 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
             t1, frames1, u0 = time.perf_counter(), trainer.env_steps, trainer.updates
             warm = (u0 - u_first, max(0.0, (t1 - tw) - (frames1 - fw) * frame_s))
             samples: list[float] = []  # one per step that updated: its time beyond its frames, per update
-            while trainer.updates < u0 + UPDATES and time.perf_counter() - start < max_s:
+            while ((trainer.updates < u0 + UPDATES or len(samples) < MIN_SAMPLES)
+                   and time.perf_counter() - start < max_s):
                 t, f, u = time.perf_counter(), trainer.env_steps, trainer.updates
                 trainer.step()
                 if trainer.updates > u:
                     dt = time.perf_counter() - t - (trainer.env_steps - f) * frame_s
-                    samples += [max(0.0, dt) / (trainer.updates - u)] * (trainer.updates - u)
+                    samples.append(max(0.0, dt) / (trainer.updates - u))
             updates = trainer.updates - u0
             bound = not updates
             if samples:
@@ -304,7 +307,7 @@ def describe(m: Measurement, t: float | None = None, current_load: float | None 
         upd = f"{m.update_s:.3g} s an update" + (" (the warm-up update's: an upper bound)" if m.update_bound
                                                 else _range_of(m.update_samples))
     when = m.measured or "?"
-    age = f"{duration(max(0.0, t - m.at))} ago, " if m.at is not None else ""
+    age = f"{duration(max(0.0, t - m.at))} ago, " if m.at is not None and m.cached else ""
     load = f" at load {m.load:.1f}" if m.load is not None else " (load not recorded)"
     cores = f" on {m.cores} cores" if m.cores else ""
     now_load = f"; load now {current_load:.1f}" if current_load is not None else ""
