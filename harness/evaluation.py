@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.progress import eval_episode_done
+from harness.progress import eval_episode_done, eval_step_done
 from harness.seeding import seed_stream
 
 
@@ -45,6 +45,7 @@ def run_episodes(env, agent, seed: int, evaluation: int, episodes: int, agent_st
                 out.trace.append((obs, action, float(reward)))
             total, n, done = total + float(reward), n + 1, terminated or truncated
             obs = next_obs
+            eval_step_done()
         out.returns.append(total)
         out.lengths.append(n)
         eval_episode_done()

@@ -34,6 +34,14 @@ def eval_episode_done() -> None:
         bar.episode_done()
 
 
+def eval_step_done() -> None:
+    """Called by a trainer after each evaluation agent step, so that a long episode moves the bar
+    and gives the evaluation its ETA before its first episode ends (a no-op without a bar)."""
+    bar = _active
+    if bar is not None:
+        bar.eval_steps += 1
+
+
 def hms(s: float) -> str:
     if s is None or not math.isfinite(s):
         return "?"
@@ -53,7 +61,7 @@ class RunProgress:
 
     def __init__(self, label: str, total: int, start: int, quiet: bool, eval_episodes: int | None = None,
                  seed_frames: int = 0, eval_every: int | None = None, stream=None, tty: bool | None = None,
-                 clock=time.monotonic, ticker: bool = True) -> None:
+                 clock=time.monotonic, ticker: bool = True, eval_episode_steps: int | None = None) -> None:
         global _active
         self.label, self.total, self.quiet = label, int(total), quiet
         self.stream = stream or sys.stderr
@@ -69,6 +77,10 @@ class RunProgress:
         self.last_step_t = clock()
         self.eval_start: float | None = None
         self.eval_done_eps = 0
+        self.eval_steps = 0  # agent steps of the current evaluation (eval_step_done)
+        self.eval_steps_at_episode = 0  # ... when its last episode ended
+        self.eval_episode_steps = eval_episode_steps
+        """An evaluation episode's agent steps at most (the task's limit), for the first episode's ETA."""
         self.eval_durations: list[float] = []
         self.latest: str = ""
         self.next_line = start + max(1, total // 10)
@@ -106,12 +118,14 @@ class RunProgress:
             self.before_eval = self.phase
             self.phase = "evaluating"
             self.eval_start, self.eval_done_eps = self.clock(), 0
+            self.eval_steps = self.eval_steps_at_episode = 0
             self.env_steps = max(self.env_steps, int(env_steps))
         self._draw(force_line=not self.tty)
 
     def episode_done(self) -> None:
         with self._lock:
             self.eval_done_eps += 1
+            self.eval_steps_at_episode = self.eval_steps
         self._maybe_draw(self.clock())
 
     def end_eval(self, row: dict) -> None:
@@ -147,8 +161,41 @@ class RunProgress:
             self.stream.flush()
 
     # ----------------------------------------------------------------------------- figures
+    def eval_eta(self) -> float | None:
+        """Seconds to the end of the evaluation in progress: the episodes left at the mean time of
+        those done, or, inside the first, its agent steps left (at most the episode's limit) at
+        the rate measured so far; None before anything is measured."""
+        if self.eval_start is None or not self.eval_episodes:
+            return None
+        elapsed = self.clock() - self.eval_start
+        if self.eval_done_eps:
+            per_episode = elapsed / (self.eval_done_eps + self._episode_fraction())
+            return max(0.0, per_episode * self.eval_episodes - elapsed)
+        if self.eval_steps and self.eval_episode_steps:
+            per_step = elapsed / self.eval_steps
+            return max(0.0, per_step * (self.eval_episode_steps * self.eval_episodes - self.eval_steps))
+        return None
+
+    def _episode_fraction(self) -> float:
+        """How far into the current episode, in episodes (0 without a limit to measure against)."""
+        if not self.eval_episode_steps or not self.eval_done_eps:
+            return 0.0
+        mean_len = self.eval_steps_at_episode / self.eval_done_eps
+        return min(1.0, (self.eval_steps - self.eval_steps_at_episode) / max(mean_len, 1.0))
+
     def eta(self) -> tuple[float | None, str]:
         """(seconds, what they are to) from the phase the run is in."""
+        if self.phase == "evaluating":
+            this = self.eval_eta()
+            rest, to = self._eta_after_eval()
+            if this is None:
+                return rest, to
+            if rest is None:
+                return this, "to the end of this evaluation"
+            return this + rest, to
+        return self._eta_after_eval()
+
+    def _eta_after_eval(self) -> tuple[float | None, str]:
         if self.phase in ("seeding", "starting") or (self.phase == "evaluating" and self.train_frames == 0):
             if self.seed_frames_done and self.env_steps < self.seed_frames:
                 rate = self.seed_frames_done / max(self.seed_t, 1e-9)
@@ -159,7 +206,7 @@ class RunProgress:
             return None, ""
         left = (self.total - self.env_steps) / rate
         if self.eval_every and self.eval_durations:
-            evals_left = max(0, (self.total - self.env_steps) // self.eval_every) + 1
+            evals_left = max(0, (self.total - self.env_steps) // self.eval_every) + (0 if self.phase == "evaluating" else 1)
             left += evals_left * sum(self.eval_durations) / len(self.eval_durations)
         return left, "to the end"
 
@@ -172,7 +219,11 @@ class RunProgress:
         phase = self.phase
         if phase == "evaluating":
             n = f" {self.eval_done_eps}/{self.eval_episodes}" if self.eval_episodes else ""
-            phase = f"evaluating{n} ({hms(self.clock() - (self.eval_start or self.clock()))})"
+            inside = self.eval_steps - self.eval_steps_at_episode
+            at = f", episode {self.eval_done_eps + 1} at {inside} steps" if inside and (
+                not self.eval_episodes or self.eval_done_eps < self.eval_episodes) else ""
+            start = self.eval_start if self.eval_start is not None else self.clock()
+            phase = f"evaluating{n} ({hms(self.clock() - start)}{at})"
         pct = 100.0 * self.env_steps / max(1, self.total)
         eta, to = self.eta()
         parts = [f"{self.label}: {phase}", f"{steps(self.env_steps)}/{steps(self.total)} frames ({pct:.0f}%)"]

@@ -25,6 +25,8 @@ from harness.progress import RunProgress as Progress
 from harness.trainer import Diverged
 from protocols.settings import RunSettings
 
+EVAL_EPISODE_FRAMES = 1000
+"""Frames an evaluation episode lasts at most (the DMC and MuJoCo limit): the first episode's ETA."""
 EVAL_COLUMNS = ["env_steps", "agent_steps", "updates", "return_mean", "return_std", "episodes", "wall_s"]
 TRAIN_COLUMNS = ["env_steps", "agent_steps", "updates", "episodes", "episode_return", "fps",
                  "updates_per_s", "collect_s", "update_s", "eval_s"]
@@ -413,8 +415,10 @@ class _RunLoop:
         self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
         if restore is not None:
             self.eval_log.write(restore)
+        ar = max(1, int(self.spec.settings["env"].get("action_repeat", 1)))
         self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet,
-                                 self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames)
+                                 self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames,
+                                 eval_episode_steps=-(-EVAL_EPISODE_FRAMES // ar))
         self.live = LiveRecorder.for_run(self.spec, self.run_dir, self.trainer.env_steps)  # --live: None unless asked
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates

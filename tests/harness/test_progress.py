@@ -103,3 +103,46 @@ def test_a_real_run_prints_plain_progress_when_not_a_tty(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "seed_0: evaluating 0/1" in err and "evaluation at 0 frames: return" in err
     assert ": seeding | " in err and ": training | " in err and "\r" not in err
+
+
+def test_the_first_evaluation_has_an_eta_and_moves_inside_an_episode():
+    """Issue 28: `evaluating 1/10 (0:05:20) | 0/100k frames | ETA ?` for the whole first
+    evaluation (10 pixel episodes at frame 0). Now: the steps inside the episode show, and the
+    evaluation's ETA comes from the rate so far (the episode's limit bounds the first), then from
+    the episodes done."""
+    clock = Clock()
+    bar = RunProgress("r", 100_000, 0, False, eval_episodes=10, seed_frames=4000, eval_every=20_000,
+                      stream=io.StringIO(), tty=False, clock=clock, eval_episode_steps=500)
+    bar.begin_eval(0)
+    assert bar.eta() == (None, "")
+    for _ in range(100):  # 100 agent steps in 12.5 s
+        clock.t += 0.125
+        progress.eval_step_done()
+    assert "evaluating 0/10 (0:00:12, episode 1 at 100 steps)" in bar.line()
+    eta, to = bar.eta()
+    assert to == "to the end of this evaluation" and abs(eta - (10 * 500 - 100) * 0.125) < 1e-6
+    for _ in range(400):
+        clock.t += 0.125
+        progress.eval_step_done()
+    progress.eval_episode_done()  # the first episode: 500 steps in 62.5 s
+    eta, _ = bar.eta()
+    assert abs(eta - 9 * 62.5) < 1e-6 and "ETA 0:09:22 to the end of this evaluation" in bar.line()
+    bar.end_eval({"env_steps": 0, "return_mean": 1.0})
+    bar.close()
+
+
+def test_an_evaluation_after_training_adds_its_eta_to_the_runs():
+    clock = Clock()
+    bar = RunProgress("r", 10_000, 0, False, eval_episodes=2, seed_frames=0, eval_every=5000,
+                      stream=io.StringIO(), tty=False, clock=clock, eval_episode_steps=100)
+    for f in range(100, 5001, 100):  # training at 50 frames/s
+        clock.t += 2.0
+        bar.update(f, updates=f // 100)
+    bar.begin_eval(5000)
+    for _ in range(100):
+        clock.t += 0.125
+        progress.eval_step_done()
+    progress.eval_episode_done()  # 12.5 s an episode: one more left
+    eta, to = bar.eta()
+    assert to == "to the end" and abs(eta - (12.5 + 5000 / 50)) < 1e-6
+    bar.close()
