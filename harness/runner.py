@@ -8,6 +8,7 @@ Run directory (DESIGN.md): manifest.json, eval.csv, train.csv, checkpoint.pt, do
 from __future__ import annotations
 
 import csv
+import json
 import io
 import math
 import os
@@ -18,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from harness import checkpoint as ckpt
-from harness import locks, provenance, records
+from harness import evaluation, locks, provenance, records
 from harness.live import LiveRecorder
 from harness.malloc import keep_freed_memory
 from harness.progress import RunProgress as Progress
@@ -521,9 +522,20 @@ class _RunLoop:
         return "ok", ""
 
     def resume_point(self) -> str:
+        kept = self.kept_note()
         if self.saved_at is None:
-            return "no checkpoint yet: it starts over"
-        return f"it resumes from the checkpoint at {self.saved_at} frames"
+            return "no checkpoint yet: it starts over" + kept
+        return f"it resumes from the checkpoint at {self.saved_at} frames" + kept
+
+    def kept_note(self) -> str:
+        """What an interrupted evaluation left for the resumed run."""
+        try:
+            data = json.loads((self.run_dir / evaluation.PARTIAL).read_text())
+            n = len(data.get("done", []))
+        except (OSError, ValueError):
+            return ""
+        return (f"; the evaluation at {data.get('env_steps')} frames keeps its {n} finished episode(s) of "
+                f"{data.get('episodes')}") if n else ""
 
     def stop_now(self, now: bool = False) -> None:
         """Asked to stop: checkpoint at an episode boundary, or give up on one after the grace (or
@@ -562,11 +574,14 @@ class _RunLoop:
                 self.save()
 
     def evaluate(self, final: bool = False) -> None:
-        """One evaluation row; a signal during it aborts it (nothing in it is worth keeping)."""
+        """One evaluation row; a signal during it aborts it at once, its finished episodes kept
+        (``harness.evaluation.kept_episodes``) for the same evaluation after a resume."""
         trainer = self.trainer
         self.progress.begin_eval(trainer.env_steps)
-        with self.stop.abortable():
+        partial = self.run_dir / evaluation.PARTIAL
+        with self.stop.abortable(), evaluation.kept_episodes(partial, trainer.env_steps, trainer.updates):
             row = trainer.evaluate()
+        partial.unlink(missing_ok=True)
         due = trainer.env_steps >= self.ls.next_eval
         self.ls.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
