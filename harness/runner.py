@@ -21,6 +21,7 @@ from pathlib import Path
 from harness import checkpoint as ckpt
 from harness import evaluation, locks, provenance, records
 from harness.live import LiveRecorder
+from harness.tensorboard import TensorBoardWriter
 from harness.malloc import keep_freed_memory
 from harness.progress import RunProgress as Progress
 from harness.trainer import Diverged
@@ -421,6 +422,7 @@ class _RunLoop:
                                  self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames,
                                  eval_episode_steps=-(-EVAL_EPISODE_FRAMES // ar))
         self.live = LiveRecorder.for_run(self.spec, self.run_dir, self.trainer.env_steps)  # --live: None unless asked
+        self.tb = TensorBoardWriter.for_run(self.run_dir, self.trainer.env_steps)  # issue 28: --tensorboard
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
@@ -589,6 +591,8 @@ class _RunLoop:
         self.eval_log.write(self.last_eval)
         if self.live:
             self.live.on_eval(self.last_eval)
+        if self.tb:  # issue 28: --tensorboard
+            self.tb.on_eval(self.last_eval)
         self.ls.final_extra = final and not due
         self.eval_since_save = True
         if due:
@@ -608,6 +612,8 @@ class _RunLoop:
         self.train_log.write(row)
         if self.live:
             self.live.on_train_row(row)
+        if self.tb:  # issue 28: --tensorboard
+            self.tb.on_train_row(row)
         ls.acc.clear()
         self.last_t, self.last_steps, self.last_updates = now, trainer.env_steps, trainer.updates
         ls.next_log += self.settings.train_log_every_frames
@@ -631,6 +637,9 @@ class _RunLoop:
         live, self.live = getattr(self, "live", None), None
         if live:
             live.close()
+        tb, self.tb = getattr(self, "tb", None), None
+        if tb:
+            tb.close()
 
     def close_all(self) -> None:
         self.close_live()

@@ -45,6 +45,8 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--live", action="store_true",  # issue 17: --live flag
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
+    p.add_argument("--tensorboard", action="store_true",  # issue 28
+                   help="also write each run's eval.csv and train.csv rows as TensorBoard scalars (RUN_DIR/tb/)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
                         "named by the change (drqv2+lr=3e-4) beside its base arm")
@@ -140,6 +142,10 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     device = resolve_device(a.device)
     if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
         os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"
+    if a.tensorboard:  # issue 28: the same way
+        from harness.tensorboard import ENV as TB_ENV
+
+        os.environ[TB_ENV] = "1"
     workers = a.workers or sweep.default_workers()
     try:
         variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
