@@ -8,6 +8,7 @@ Run directory (DESIGN.md): manifest.json, eval.csv, train.csv, checkpoint.pt, do
 from __future__ import annotations
 
 import csv
+import json
 import io
 import math
 import os
@@ -18,13 +19,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from harness import checkpoint as ckpt
-from harness import locks, provenance, records
+from harness import evaluation, locks, provenance, records
 from harness.live import LiveRecorder
+from harness.tensorboard import TensorBoardWriter
 from harness.malloc import keep_freed_memory
 from harness.progress import RunProgress as Progress
 from harness.trainer import Diverged
 from protocols.settings import RunSettings
 
+EVAL_EPISODE_FRAMES = 1000
+"""Frames an evaluation episode lasts at most (the DMC and MuJoCo limit): the first episode's ETA."""
 EVAL_COLUMNS = ["env_steps", "agent_steps", "updates", "return_mean", "return_std", "episodes", "wall_s"]
 TRAIN_COLUMNS = ["env_steps", "agent_steps", "updates", "episodes", "episode_return", "fps",
                  "updates_per_s", "collect_s", "update_s", "eval_s"]
@@ -413,9 +417,12 @@ class _RunLoop:
         self.train_log = CsvLog(self.run_dir / "train.csv", TRAIN_COLUMNS)
         if restore is not None:
             self.eval_log.write(restore)
+        ar = max(1, int(self.spec.settings["env"].get("action_repeat", 1)))
         self.progress = Progress(self.spec.key, self.spec.budget, self.trainer.env_steps, self.quiet,
-                                 self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames)
+                                 self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames,
+                                 eval_episode_steps=-(-EVAL_EPISODE_FRAMES // ar))
         self.live = LiveRecorder.for_run(self.spec, self.run_dir, self.trainer.env_steps)  # --live: None unless asked
+        self.tb = TensorBoardWriter.for_run(self.run_dir, self.trainer.env_steps)  # issue 28: --tensorboard
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
@@ -517,9 +524,20 @@ class _RunLoop:
         return "ok", ""
 
     def resume_point(self) -> str:
+        kept = self.kept_note()
         if self.saved_at is None:
-            return "no checkpoint yet: it starts over"
-        return f"it resumes from the checkpoint at {self.saved_at} frames"
+            return "no checkpoint yet: it starts over" + kept
+        return f"it resumes from the checkpoint at {self.saved_at} frames" + kept
+
+    def kept_note(self) -> str:
+        """What an interrupted evaluation left for the resumed run."""
+        try:
+            data = json.loads((self.run_dir / evaluation.PARTIAL).read_text())
+            n = len(data.get("done", []))
+        except (OSError, ValueError):
+            return ""
+        return (f"; the evaluation at {data.get('env_steps')} frames keeps its {n} finished episode(s) of "
+                f"{data.get('episodes')}") if n else ""
 
     def stop_now(self, now: bool = False) -> None:
         """Asked to stop: checkpoint at an episode boundary, or give up on one after the grace (or
@@ -558,11 +576,14 @@ class _RunLoop:
                 self.save()
 
     def evaluate(self, final: bool = False) -> None:
-        """One evaluation row; a signal during it aborts it (nothing in it is worth keeping)."""
+        """One evaluation row; a signal during it aborts it at once, its finished episodes kept
+        (``harness.evaluation.kept_episodes``) for the same evaluation after a resume."""
         trainer = self.trainer
         self.progress.begin_eval(trainer.env_steps)
-        with self.stop.abortable():
+        partial = self.run_dir / evaluation.PARTIAL
+        with self.stop.abortable(), evaluation.kept_episodes(partial, trainer.env_steps, trainer.updates):
             row = trainer.evaluate()
+        partial.unlink(missing_ok=True)
         due = trainer.env_steps >= self.ls.next_eval
         self.ls.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
@@ -570,6 +591,8 @@ class _RunLoop:
         self.eval_log.write(self.last_eval)
         if self.live:
             self.live.on_eval(self.last_eval)
+        if self.tb:  # issue 28: --tensorboard
+            self.tb.on_eval(self.last_eval)
         self.ls.final_extra = final and not due
         self.eval_since_save = True
         if due:
@@ -589,6 +612,8 @@ class _RunLoop:
         self.train_log.write(row)
         if self.live:
             self.live.on_train_row(row)
+        if self.tb:  # issue 28: --tensorboard
+            self.tb.on_train_row(row)
         ls.acc.clear()
         self.last_t, self.last_steps, self.last_updates = now, trainer.env_steps, trainer.updates
         ls.next_log += self.settings.train_log_every_frames
@@ -612,6 +637,9 @@ class _RunLoop:
         live, self.live = getattr(self, "live", None), None
         if live:
             live.close()
+        tb, self.tb = getattr(self, "tb", None), None
+        if tb:
+            tb.close()
 
     def close_all(self) -> None:
         self.close_live()

@@ -6,18 +6,15 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
-from harness import estimate, locks, sweep
-from harness.backends import BackendOptions, BackendUnavailable, check_backend
-from harness.runner import RunError, prepare
-from protocols import variants
-from replicate import guard
 from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, no_duplicates, parse_seeds,
                              resolve_device)
-from replications import PAPERS
-from reports import report as rep
-from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
+from replications import NAMES
+
+# Light imports only above: ``replicate PAPER --help`` and bad arguments answer before torch is
+# imported; cmd_paper imports the harness once the arguments parse.
 
 
 def _paper_parser(paper: str) -> argparse.ArgumentParser:
@@ -48,22 +45,31 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--live", action="store_true",  # issue 17: --live flag
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
+    p.add_argument("--tensorboard", action="store_true",  # issue 28
+                   help="also write each run's eval.csv and train.csv rows as TensorBoard scalars (RUN_DIR/tb/)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
                         "named by the change (drqv2+lr=3e-4) beside its base arm")
     p.add_argument("--arm-file", help="a TOML file of [env]/[agent]/[run] changes: a derived arm named BASE+STEM")
+    p.add_argument("--show-settings", action="store_true",
+                   help="list every key --set can change (for --tier, --arms, --tasks) with its value and doc, and exit")
     p.add_argument("--plan-detail", action="store_true", help="list every run in the plan (default: a table "
                                                               "by arm and task when there are many)")
+    p.add_argument("--yes", action="store_true", help="start without asking when the estimate exceeds 7 days")
     p.add_argument("--no-estimate", action="store_true", help="skip the short measurement behind the wall-time "
                                                               "estimate")
     return p
 
 
 def cmd_paper(paper: str, argv: list[str]) -> int:
-    if paper not in PAPERS:
-        raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(PAPERS))}; "
+    if paper not in NAMES:
+        raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(NAMES))}; "
                          "commands: list, report, doctor, bench, nightly)")
     a = _paper_parser(paper).parse_args(argv)
+    if a.show_settings:
+        return _show_settings(paper, a)
+    from harness import sweep
+
     try:
         budget = sweep.parse_budget(a.budget) if a.budget is not None else None
     except ValueError as e:
@@ -74,18 +80,73 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     check_out(a.out)
     if a.workers is not None and a.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    out = Path(a.out)
+    tier_dir = out / paper / a.tier
+    new_dirs = [d for d in (out, out / paper, tier_dir) if not d.exists()]
+    try:
+        return _locked(paper, argv, a, budget, seeds, out, tier_dir)
+    except UsageError:  # refused: leave no empty directory behind that the lock made
+        for d in reversed(new_dirs):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise
+
+
+def _show_settings(paper: str, a) -> int:
+    """``--show-settings``: the settable keys of the tier's runs, nothing planned or written."""
+    from harness import settable, sweep
+    from harness.runner import RunError
+    from replications import PAPERS
+
+    no_duplicates("--arms", a.arms)
+    no_duplicates("--tasks", a.tasks)
+    proto = PAPERS[paper].protocol()
+    try:
+        sweep.check_names(proto, a.tier, a.arms, a.tasks)
+    except RunError as e:
+        raise UsageError(str(e)) from None
+    for line in settable.describe(PAPERS[paper], proto, a.tier, a.arms, a.tasks):
+        print(line)
+    return EXIT_OK
+
+
+def _locked(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:
+    from harness import locks
+
+    with ExitStack() as stack:
+        if not a.dry_run:
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+                (out / ".write-test").write_text("")
+                (out / ".write-test").unlink()
+            except OSError as e:
+                raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
+            try:  # a second sweep on this --out is refused now, before the plan and its estimate
+                stack.enter_context(locks.held(tier_dir))
+            except locks.Locked as e:
+                raise UsageError(str(e)) from None
+        return _plan_and_run(paper, argv, a, budget, seeds, out, tier_dir)
+
+
+def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:
+    """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
+    from harness import estimate, sweep
+    from harness.backends import BackendOptions, BackendUnavailable, check_backend
+    from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
+    from harness.runner import RunError
+    from protocols import variants
+    from replications import PAPERS
+
     device = resolve_device(a.device)
     if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
         os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"
+    if a.tensorboard:  # issue 28: the same way
+        from harness.tensorboard import ENV as TB_ENV
+
+        os.environ[TB_ENV] = "1"
     workers = a.workers or sweep.default_workers()
-    out = Path(a.out)
-    if not a.dry_run:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / ".write-test").write_text("")
-            (out / ".write-test").unlink()
-        except OSError as e:
-            raise UsageError(f"output directory {out} is not writable ({e.strerror})") from None
     try:
         variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
     except variants.VariantError as e:
@@ -105,21 +166,27 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
         print(line, file=plan_out, flush=True)
     if a.dry_run:
         return EXIT_OK
-    tier_dir = out / paper / a.tier
+    if estimate.confirm_needed(est) and not a.yes and sys.stdin.isatty():
+        answer = input(f"this sweep would take about {estimate.duration(est['sweep_s'])} on this machine; start it? "
+                       "[y/N] ")
+        if answer.strip().lower() not in ("y", "yes"):
+            print("replicate: not started (--yes starts without asking)", file=sys.stderr)
+            return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
     try:
         check_backend(a.backend, options)
-        with locks.held(tier_dir):
-            return _sweep(paper, argv, a, runs, tier_dir, workers, options)
-    except (BackendUnavailable, locks.Locked) as e:
+    except BackendUnavailable as e:
         raise UsageError(str(e)) from None
+    return _sweep(paper, argv, a, runs, tier_dir, workers, options)
 
 
 def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:
     """The suite verdicts the plan's report will read, and their power at the planned seeds."""
     if skip:
         return
+    from reports import report as rep
+
     plan: dict[tuple[str, str], tuple[int, int]] = {}
     for r in runs:
         n, b = plan.get((r.spec.arm, r.spec.task), (0, r.spec.budget))
@@ -128,8 +195,14 @@ def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:
         print(line, file=file, flush=True)
 
 
-def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options: BackendOptions) -> int:
+def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options) -> int:
     """Under the sweep's lock: refuse mismatches, run, report (every exit says how to resume)."""
+    from harness import sweep
+    from harness.runner import RunError, prepare
+    from replicate import guard
+    from replications import PAPERS
+    from reports import report as rep
+
     for r in runs:  # refuse protocol mismatches before any run starts
         try:
             prepare(r.spec)
