@@ -18,35 +18,50 @@ import torch
 import torch.nn.functional as F
 
 from agents import augment
+from agents.networks import TRAINING_COPIES, encoder_parameters, mlp_parameters
 from agents.networks import (DDPGActor, PixelEncoder, TwinCritic, autocast, linear_schedule, orthogonal_init,
                              seeded_init, soft_update_, truncated_normal_sample)
 from agents.types import Batch, Sampler
+from agents.types import ranged
 
 
 @dataclass(frozen=True)
 class DrQv2Config:
-    lr: float = 1e-4
+    lr: float = ranged(1e-4, 0, 10)
     """Adam learning rate for encoder, actor and critic (humanoid: 8e-5)."""
-    feature_dim: int = 50
+    feature_dim: int = ranged(50, 1, 65536)
     """Width of the LayerNorm-tanh trunk after the encoder (humanoid: 100)."""
-    hidden_dim: int = 1024
-    batch_size: int = 256
+    hidden_dim: int = ranged(1024, 1, 65536)
+    batch_size: int = ranged(256, 1, 2**20)
     """Per update (walker: 512)."""
-    critic_target_tau: float = 0.01
-    update_every_steps: int = 2
+    critic_target_tau: float = ranged(0.01, 0, 1)
+    update_every_steps: int = ranged(2, 1, 10_000)
     """One gradient step every this many agent steps."""
-    num_expl_steps: int = 2000
+    num_expl_steps: int = ranged(2000, 0, 10**10)
     """Agent steps of uniform random actions at the start (4000 frames at action repeat 2)."""
     stddev_schedule: str = "linear(1.0,0.1,100000)"
     """Exploration std, a constant or linear(init,final,duration) in agent steps."""
-    stddev_clip: float = 0.3
-    aug_pad: int = 4
+    stddev_clip: float = ranged(0.3, 0, 100)
+    aug_pad: int = ranged(4, 0, 256)
     """Random-shift padding in pixels (0 disables augmentation)."""
-    filters: int = 32
+    filters: int = ranged(32, 1, 4096)
     """Conv filters per encoder layer."""
     autocast_bf16: bool = False
     """Run the encoder and heads under bf16 autocast (CPU AMX / GPU); fp32 otherwise."""
     device: str = "cpu"
+
+
+def network_bytes(cfg: DrQv2Config, obs_shape: tuple[int, ...], action_dim: int) -> int:
+    """Memory encoder, actor, twin critic (and its target) take while training, without building
+    them: each parameter TRAINING_COPIES times, and one batch's activations, encoder included
+    (twice: the observation and the next one), forward and backward."""
+    enc, repr_dim, enc_acts = encoder_parameters(obs_shape[0], obs_shape[-1], cfg.filters)
+    trunk = repr_dim * cfg.feature_dim + 3 * cfg.feature_dim
+    actor = trunk + mlp_parameters(cfg.feature_dim, cfg.hidden_dim, action_dim)
+    critic = trunk + 2 * mlp_parameters(cfg.feature_dim + action_dim, cfg.hidden_dim, 1)
+    params = TRAINING_COPIES * (enc + actor) + (TRAINING_COPIES + 1) * critic
+    activations = 2 * cfg.batch_size * (2 * enc_acts + 6 * cfg.hidden_dim)
+    return 4 * (params + activations)
 
 
 def critic_target(reward: torch.Tensor, discount: torch.Tensor, target_qs: torch.Tensor) -> torch.Tensor:

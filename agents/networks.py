@@ -122,6 +122,26 @@ def conv_out_size(size: int, strides: tuple[int, ...]) -> int:
     return size
 
 
+TRAINING_COPIES = 4
+"""Float32 tensors a trained parameter costs: itself, its gradient and Adam's two moments."""
+
+
+def mlp_parameters(in_dim: int, hidden: int, out_dim: int, depth: int = 2) -> int:
+    """Weights and biases of :func:`mlp` (``depth`` hidden layers of width ``hidden``)."""
+    return in_dim * hidden + hidden + (depth - 1) * (hidden * hidden + hidden) + hidden * out_dim + out_dim
+
+
+def encoder_parameters(in_channels: int, image_size: int, filters: int) -> tuple[int, int, int]:
+    """(parameters, repr_dim, activations per frame) of :class:`PixelEncoder`, without building it."""
+    params, c, side, acts = 0, in_channels, image_size, 0
+    for s in PixelEncoder.strides:
+        params += 9 * c * filters + filters
+        side = (side - 3) // s + 1
+        acts += filters * max(side, 0) ** 2
+        c = filters
+    return params, filters * max(side, 0) ** 2, acts
+
+
 class PixelEncoder(nn.Module):
     """DrQ-v2's encoder: 4 conv layers of 32 3x3 filters (strides 2,1,1,1), ReLU, flattened.
 

@@ -31,57 +31,59 @@ import torch
 from torch import nn
 
 from agents import augment
+from agents.networks import TRAINING_COPIES, encoder_parameters, mlp_parameters
 from agents.networks import (SACAEEncoder, TwinQ, autocast, feature_head, mlp, orthogonal_init, seeded_init,
                              soft_update_, squashed_gaussian)
 from agents.types import Batch, Sampler
+from agents.types import ranged
 
 
 @dataclass(frozen=True)
 class PixelSACConfig:
     """Defaults are DrQ's (denisyarats/drq ``config.yaml``); RAD's differences come from its protocol."""
 
-    lr: float = 1e-3
+    lr: float = ranged(1e-3, 0, 10)
     """Adam learning rate of actor, critic and encoder; 0 freezes the networks (the CI control)."""
-    alpha_lr: float | None = None
+    alpha_lr: float | None = ranged(None, 0, 10)
     """Adam learning rate of log alpha; None means ``lr`` (DrQ). RAD: 1e-4."""
-    alpha_beta: float = 0.9
+    alpha_beta: float = ranged(0.9, 0, 0.9999)
     """Adam beta1 of the temperature optimizer (RAD: 0.5)."""
-    batch_size: int = 512
+    batch_size: int = ranged(512, 1, 2**20)
     """Transitions per update (DrQ paper §5.2 and RAD's paper: 512)."""
-    feature_dim: int = 50
+    feature_dim: int = ranged(50, 1, 65536)
     """Width of the encoder's LayerNorm head."""
     feature_tanh: bool = True
     """tanh after the LayerNorm (DrQ); RAD's encoders output the LayerNorm directly."""
-    hidden_dim: int = 1024
+    hidden_dim: int = ranged(1024, 1, 65536)
     """Width of the two hidden layers of each Q head and of the policy."""
-    filters: int = 32
+    filters: int = ranged(32, 1, 4096)
     """Conv filters per encoder layer."""
-    init_temperature: float = 0.1
+    init_temperature: float = ranged(0.1, 1e-12, 1e6)
     """Initial alpha."""
-    target_entropy: float | None = None
+    target_entropy: float | None = ranged(None, -1e6, 1e6)
     """Temperature target; None means -action_dim."""
-    log_std_min: float = -10.0
-    log_std_max: float = 2.0
+    log_std_min: float = ranged(-10.0, -100, 100)
+    log_std_max: float = ranged(2.0, -100, 100)
     """Bounds the policy's log std is squashed into (tanh rescaling, as both official codes)."""
-    critic_target_tau: float = 0.01
+    critic_target_tau: float = ranged(0.01, 0, 1)
     """EMA rate of the target Q heads."""
-    encoder_tau: float = 0.05
+    encoder_tau: float = ranged(0.05, 0, 1)
     """EMA rate of the target encoder (RAD's 0.05; DrQ moves its whole critic at 0.01)."""
-    update_every_steps: int = 1
+    update_every_steps: int = ranged(1, 1, 10_000)
     """One critic update every this many agent steps (both papers: every step)."""
-    actor_update_every: int = 2
+    actor_update_every: int = ranged(2, 1, 10_000)
     """Actor and temperature updated on agent steps divisible by this."""
-    target_update_every: int = 2
+    target_update_every: int = ranged(2, 1, 10_000)
     """Target critic and encoder EMA on agent steps divisible by this."""
-    num_target_augs: int = 2
+    num_target_augs: int = ranged(2, 1, 64)
     """K: augmentations of the next observation averaged in the target."""
-    num_q_augs: int = 2
+    num_q_augs: int = ranged(2, 1, 64)
     """M: augmentations of the observation averaged in the critic loss."""
     augmentations: tuple[str, ...] = ("shift",)
     """Names from ``agents.augment.AUGMENTATIONS`` applied in order; () for pixel SAC."""
-    aug_pad: int = 4
+    aug_pad: int = ranged(4, 0, 256)
     """Shift amplitude in pixels for "shift" (DrQ's image_pad)."""
-    image_size: int | None = None
+    image_size: int | None = ranged(None, 1, 2048)
     """Size argument of a crop, window or translate (RAD: crop 84 from 100, translate 100 into a
     108 canvas); None means the observation's size."""
     autocast_bf16: bool = False
@@ -97,6 +99,20 @@ class PixelSACConfig:
             if getattr(self, n) < 1:
                 raise ValueError(f"{n} must be >= 1")
         return self
+
+
+def network_bytes(cfg: PixelSACConfig, obs_shape: tuple[int, ...], action_dim: int) -> int:
+    """Memory encoder (and its target), actor and twin Q (and its target) take while training,
+    without building them: each parameter TRAINING_COPIES times, and one batch's activations
+    through the encoder for every augmentation (K + M + 1), forward and backward."""
+    enc, repr_dim, enc_acts = encoder_parameters(obs_shape[0], cfg.image_size or obs_shape[-1], cfg.filters)
+    head = repr_dim * cfg.feature_dim + 3 * cfg.feature_dim
+    actor = head + mlp_parameters(cfg.feature_dim, cfg.hidden_dim, 2 * action_dim)
+    critic = enc + head + 2 * mlp_parameters(cfg.feature_dim + action_dim, cfg.hidden_dim, 1)
+    params = TRAINING_COPIES * actor + (TRAINING_COPIES + 1) * critic
+    passes = cfg.num_target_augs + cfg.num_q_augs + 1
+    activations = 2 * cfg.batch_size * passes * (enc_acts + 6 * cfg.hidden_dim)
+    return 4 * (params + activations)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -39,48 +39,50 @@ import torch
 from torch import nn
 
 from agents.ensemble import EnsembleMLP, weight_penalty
+from agents.networks import TRAINING_COPIES, mlp_parameters
 from agents.networks import autocast, reset_linear, soft_update_, squashed_gaussian, xavier_linear
 from agents.networks import TANH_EPSILON, tanh_log_det  # noqa: F401  (this module's names for them)
 from agents.types import Batch, Sampler
+from agents.types import ranged
 
 
 @dataclass(frozen=True)
 class SACConfig:
     """SAC/REDQ hyper-parameters. Defaults are SAC's; REDQ's official code defaults in brackets."""
 
-    num_critics: int = 2
+    num_critics: int = ranged(2, 1, 1000)
     """N, critics in the ensemble [10]."""
-    num_min: float = 2
+    num_min: float = ranged(2, 1, 1000)
     """M, members drawn at random (without replacement) for the target minimum, anew each update [2].
     A fractional M (the paper's ablation values 1.5 and 2.5) takes floor(M) + 1 members with
     probability M - floor(M) and floor(M) otherwise, drawn per update (the official code's
     ``get_probabilistic_num_min``)."""
-    utd: int = 1
+    utd: int = ranged(1, 1, 10_000)
     """G, critic updates per agent step (update-to-data ratio) [20]."""
-    batch_size: int = 256
+    batch_size: int = ranged(256, 1, 2**20)
     """Transitions per gradient update."""
-    lr: float = 3e-4
+    lr: float = ranged(3e-4, 0, 10)
     """Adam learning rate for actor, critics and temperature; 0 disables learning."""
-    hidden: int = 256
+    hidden: int = ranged(256, 1, 65536)
     """Width of every hidden layer, actor and critic."""
-    depth: int = 2
+    depth: int = ranged(2, 1, 64)
     """Hidden layers in actor and critic."""
-    discount: float = 0.99
+    discount: float = ranged(0.99, 0, 1)
     """gamma; the replay folds it into ``Batch.discount``, kept here for the record."""
-    polyak: float = 0.995
+    polyak: float = ranged(0.995, 0, 1)
     """target <- polyak * target + (1 - polyak) * online after each critic update (tau = 0.005)."""
-    init_temperature: float = 1.0
+    init_temperature: float = ranged(1.0, 1e-12, 1e6)
     """exp of log_alpha's starting value (REDQ starts at log_alpha = 0, i.e. 1)."""
-    alpha_before_first_step: float | None = 0.2
+    alpha_before_first_step: float | None = ranged(0.2, 1e-12, 1e6)
     """The alpha that critic targets and the actor loss use until the temperature's first Adam
     step; after it, exp(log_alpha). The official REDQ constructor sets ``self.alpha`` from
     log_alpha and then overwrites it with its ``alpha=0.2`` argument, so its first G critic updates
     and first actor update run at 0.2 [0.2]. None: exp(log_alpha) from the start."""
-    target_entropy: float | None = None
+    target_entropy: float | None = ranged(None, -1e6, 1e6)
     """Temperature target; None means -action_dim. Protocols pass REDQ's per-task "mbpo" values."""
     policy_loss: str = "min"
     """How the critics enter the actor loss: "min" over all N (SAC) or "mean" over all N (REDQ)."""
-    policy_delay: int | None = None
+    policy_delay: int | None = ranged(None, 1, 10_000)
     """Actor/temperature updated at every policy_delay-th critic update and at the last one of
     each agent step; None means only at the last (REDQ's policy_update_delay = G)."""
     actor_update_order: str = "before_critic_step"
@@ -111,19 +113,19 @@ class SACConfig:
     ``get_ave_q_prediction_for_bias_evaluation`` leaves its critics in training mode [official];
     the masks come from a stream of their own, so the diagnostic never shifts training. False:
     dropout off (before issue #14). No effect without dropout."""
-    dropout: float = 0.0
+    dropout: float = ranged(0.0, 0, 0.999)
     """Dropout rate in every critic hidden layer, independent masks per member (DroQ)."""
     layer_norm: bool = False
     """LayerNorm (per-member gain and bias) after dropout in each critic hidden layer (DroQ)."""
-    spectral_norm_layer: int | None = None
+    spectral_norm_layer: int | None = ranged(None, -64, 64)
     """Index of the critic Linear layer to spectrally normalize (-2: second-to-last); None: off."""
-    l1: float = 0.0
+    l1: float = ranged(0.0, 0, 1e6)
     """Coefficient of sum |w| over critic weight matrices added to the critic loss."""
-    l2: float = 0.0
+    l2: float = ranged(0.0, 0, 1e6)
     """Coefficient of sum w^2 over critic weight matrices added to the critic loss."""
-    log_std_bounds: tuple[float, float] = (-20.0, 2.0)
+    log_std_bounds: tuple[float, float] = ranged((-20.0, 2.0), -100, 100)
     """Clamp of the actor's log standard deviation (SAC's and REDQ's values)."""
-    random_steps: int = 0
+    random_steps: int = ranged(0, 0, 10**10)
     """Agent steps with uniform random actions before the policy acts (REDQ: 5000); 0 if the
     runner takes its own seed steps."""
     device: str = "cpu"
@@ -156,6 +158,17 @@ class SACConfig:
         if self.alpha_before_first_step is not None and not self.alpha_before_first_step > 0.0:
             raise ValueError(f"alpha_before_first_step must be > 0 or None, got {self.alpha_before_first_step}")
         return self
+
+
+def network_bytes(cfg: SACConfig, obs_dim: int, action_dim: int) -> int:
+    """Memory the actor and the N critics take while training, without building them: each
+    parameter TRAINING_COPIES times (the critics' targets once more), and one batch's
+    activations through every member, forward and backward (the memory check's network half)."""
+    actor = mlp_parameters(obs_dim, cfg.hidden, 2 * action_dim, cfg.depth)
+    critic = mlp_parameters(obs_dim + action_dim, cfg.hidden, 1, cfg.depth)
+    params = TRAINING_COPIES * actor + (TRAINING_COPIES + 1) * cfg.num_critics * critic
+    activations = 2 * cfg.batch_size * cfg.hidden * cfg.depth * (cfg.num_critics + 1)
+    return 4 * (params + activations)
 
 
 # ---------------------------------------------------------------------------------------------

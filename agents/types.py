@@ -7,11 +7,18 @@ update-to-data ratio says from a :class:`Sampler`). Agents never see envs, files
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 import torch
+
+
+def ranged(default: Any, lo: float, hi: float) -> Any:
+    """A config field whose numbers must lie in ``[lo, hi]`` (never NaN or inf), declared beside
+    its type and docstring as ``metadata["range"]``; ``harness.configs.config_from`` checks it
+    (the same convention as :func:`protocols.settings.ranged`, which this package may not import)."""
+    return field(default=default, metadata={"range": (lo, hi)})
 
 
 @dataclass(frozen=True)

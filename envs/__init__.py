@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+
+def ranged(default: Any, lo: float, hi: float) -> Any:
+    """A config field whose numbers must lie in ``[lo, hi]`` (never NaN or inf), declared beside
+    its type and docstring as ``metadata["range"]``; ``harness.configs.config_from`` checks it
+    (the same convention as :func:`protocols.settings.ranged`, which this package may not import)."""
+    return field(default=default, metadata={"range": (lo, hi)})
 
 
 @dataclass(frozen=True)

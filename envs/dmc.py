@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.gl import select_backend
+from envs import ranged
 
 # Tasks whose names differ from `domain_task` in the suite (DrQ-v2's naming).
 _ALIASES = {"cup_catch": ("ball_in_cup", "catch"), "ball_in_cup_catch": ("ball_in_cup", "catch")}
@@ -44,15 +45,15 @@ def episode_agent_steps(task: str, action_repeat: int) -> int:
 class DMCConfig:
     task: str
     """DrQ-v2's task name, e.g. ``cartpole_swingup``, ``cup_catch``, ``humanoid_run``."""
-    action_repeat: int = 2
-    frame_stack: int = 3
-    image_size: int = 84
-    render_size: int | None = None
+    action_repeat: int = ranged(2, 1, 1000)
+    frame_stack: int = ranged(3, 1, 64)
+    image_size: int = ranged(84, 1, 2048)
+    render_size: int | None = ranged(None, 1, 2048)
     """Rendered size before any crop (RAD renders 100 and crops 84); None means image_size."""
-    camera: int | None = None
+    camera: int | None = ranged(None, -1, 64)
     """None picks DrQ-v2's choice: 2 for quadruped, else 0."""
     pixels: bool = True
-    shadow_size: int | None = None
+    shadow_size: int | None = ranged(None, 1, 16384)
     """Shadow map size in pixels; None keeps the model's (4096 in the suite)."""
     shadows: bool = True
     """False skips the shadow pass (a ci-tier speed setting: on software GL a 48x48 frame takes

@@ -6,6 +6,8 @@ import dataclasses
 import types
 import typing
 
+from protocols.settings import range_problem
+
 
 def config_from(cls, table: dict, **extra):
     """``cls(**table, **extra)``, refusing keys the config does not have, and values whose type
@@ -21,19 +23,36 @@ def config_from(cls, table: dict, **extra):
 
 
 def check_types(cls, table: dict) -> None:
-    """ValueError naming the first key of ``table`` whose value the field's annotation refuses.
-    Only plain annotations are judged (bool, int, float, str, and those or None); any other
-    annotation accepts the value as before."""
+    """ValueError naming the first key of ``table`` whose value the field's annotation refuses,
+    or whose number is not finite or lies outside the field's declared range
+    (``metadata["range"]``, :func:`protocols.settings.ranged`). Only plain annotations are
+    judged for type (bool, int, float, str, and those or None); any other annotation accepts
+    the value as before, but a NaN or an infinity is refused in any numeric field."""
     try:
         hints = typing.get_type_hints(cls)
     except Exception:  # an annotation that cannot be resolved is not ours to judge
-        return
+        hints = {}
+    ranges = {f.name: f.metadata.get("range") for f in dataclasses.fields(cls)}
     for key, value in table.items():
         allowed = _plain(hints.get(key))
-        if allowed is None or _fits(value, allowed):
-            continue
-        want = " or ".join("none" if t is type(None) else t.__name__ for t in allowed)
-        raise ValueError(f"{cls.__name__}.{key}: expected {want}, got {type(value).__name__} {value!r}")
+        if allowed is not None and not _fits(value, allowed):
+            want = " or ".join("none" if t is type(None) else t.__name__ for t in allowed)
+            raise ValueError(f"{cls.__name__}.{key}: expected {want}, got {type(value).__name__} {value!r}")
+        for x in (value if isinstance(value, (list, tuple)) else (value,)):
+            problem = range_problem(x, ranges.get(key))
+            if problem:
+                raise ValueError(f"{cls.__name__}.{key}: {problem}")
+
+
+def unranged_fields(cls) -> list[str]:
+    """The numeric fields of ``cls`` (int or float, optionally None) without a declared range."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        allowed = _plain(hints.get(f.name)) or ()
+        if (int in allowed or float in allowed) and "range" not in f.metadata:
+            out.append(f.name)
+    return out
 
 
 def _plain(hint) -> tuple | None:

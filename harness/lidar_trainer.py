@@ -23,7 +23,9 @@ from envs.lidar.drives import Drive, SceneConfig, cached_drive
 from envs.lidar.env import LidarEnv
 from envs.lidar.geometry import SPECS, CutoutTracer
 from envs.lidar.metrics import roc_summary
+from harness.configs import check_types
 from harness.trainer import Diverged, Trainer
+from protocols.settings import ranged
 
 TRAIN_DRIVE_SEED0 = 1000  # train drive i is generated from seed 1000 + i: a fixed data set, like KITTI
 VALIDATION_SEED = 9  # the stand-in for KITTI drive 0009
@@ -35,42 +37,42 @@ class LidarTrainerConfig:
 
     env: str = "toy"  # "toy", "small" or "large" (lidar-gym sizes)
     planner: str = "random"  # one of agents.lidar_planners.PLANNERS
-    seed: int = 0  # root seed: network init, drive order, exploration
+    seed: int = ranged(0, 0, 2**31 - 1)  # root seed: network init, drive order, exploration
     device: str = "cpu"
-    range_m: float = 48.0  # lidar-gym code; the thesis table says 42
+    range_m: float = ranged(48.0, 1, 1000)  # lidar-gym code; the thesis table says 42
     max_range_hit_quirk: bool = True  # lidar-gym records max-range rays in known-free GT as hits
-    n_train_drives: int = 20  # KITTI city drives used by lidar-gym
-    train_frames: tuple[int, int] = (80, 320)  # frames per train drive ~ U[lo, hi] (thesis mean ~200)
-    val_frames: int = 440  # validation drive length (KITTI 0009 has ~443 usable frames)
-    scan_every: int = 3  # simulated Velodyne scan every n-th frame when building GT
+    n_train_drives: int = ranged(20, 1, 1000)  # KITTI city drives used by lidar-gym
+    train_frames: tuple[int, int] = ranged((80, 320), 1, 10000)  # frames per train drive ~ U[lo, hi] (thesis mean ~200)
+    val_frames: int = ranged(440, 1, 10000)  # validation drive length (KITTI 0009 has ~443 usable frames)
+    scan_every: int = ranged(3, 1, 100)  # simulated Velodyne scan every n-th frame when building GT
     cache_dir: str | None = None  # drive cache (default $REPLICATE_LIDAR_CACHE or ~/.cache/replicate-rl/lidar)
     mapper_arch: str | None = None  # None: "toy" (Fig. 8) for the toy env, "large" for small/large
-    mapper_lr: float = 1e-3
-    mapper_batch: int = 4
-    mapper_updates_per_batch: int = 1
+    mapper_lr: float = ranged(1e-3, 0, 10)
+    mapper_batch: int = ranged(4, 1, 4096)
+    mapper_updates_per_batch: int = ranged(1, 1, 1000)
     train_mapper: bool = True  # False: the mapper is frozen (e.g. loaded pretrained) while planners learn
-    planner_lr_critic: float = 1e-3
-    planner_lr_actor: float = 1e-4
-    gamma: float | None = None  # None: the planner's lidar-gym default
-    tau: float | None = None
-    memory: int = 4096
-    batch: int = 8
-    learning_starts: int = 8
-    planner_width: float = 1.0
-    planner_pool: int = 1
-    eps_start: float = 1.0
-    eps_decay: float = 0.999
-    eps_min: float = 0.25
+    planner_lr_critic: float = ranged(1e-3, 0, 10)
+    planner_lr_actor: float = ranged(1e-4, 0, 10)
+    gamma: float | None = ranged(None, 0, 1)  # None: the planner's lidar-gym default
+    tau: float | None = ranged(None, 0, 1)
+    memory: int = ranged(4096, 1, 10**7)
+    batch: int = ranged(8, 1, 4096)
+    learning_starts: int = ranged(8, 0, 10**7)
+    planner_width: float = ranged(1.0, 0.01, 64)
+    planner_pool: int = ranged(1, 1, 64)
+    eps_start: float = ranged(1.0, 0, 1)
+    eps_decay: float = ranged(0.999, 0, 1)
+    eps_min: float = ranged(0.25, 0, 1)
     noise: str = "ou"
-    noise_decay_steps: int = 200_000
-    beta_sigma: float | None = None
-    candidates: int = 5
-    per_beta: float = 0.0
+    noise_decay_steps: int = ranged(200_000, 1, 10**10)
+    beta_sigma: float | None = ranged(None, 1e-06, 1000)
+    candidates: int = ranged(5, 1, 1000)
+    per_beta: float = ranged(0.0, 0, 10)
     greedy_weight: str = "entropy"
     eval_random_baseline: bool = True  # also evaluate random rays under the same mapper
     eval_roc: bool = True
-    eval_seed: int = 12345  # evaluation generator seed (fresh each evaluate())
-    torch_threads: int | None = None
+    eval_seed: int = ranged(12345, 0, 2**31 - 1)  # evaluation generator seed (fresh each evaluate())
+    torch_threads: int | None = ranged(None, 1, 1024)
 
     @classmethod
     def from_dict(cls, d: dict) -> "LidarTrainerConfig":
@@ -79,6 +81,7 @@ class LidarTrainerConfig:
         if unknown:
             raise ValueError(f"unknown lidar trainer keys: {sorted(unknown)}")
         d = dict(d)
+        check_types(cls, d)
         if "train_frames" in d:
             d["train_frames"] = tuple(int(x) for x in d["train_frames"])
         cfg = cls(**d)

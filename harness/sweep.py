@@ -26,6 +26,17 @@ def format_steps(n: int) -> str:
 
 MAX_RUNS = 10_000
 """Runs one sweep may plan (its plan prints within seconds)."""
+MAX_EVALUATIONS = 10_000
+"""Evaluations one run may take (the shipped protocols' most is about 3000: humanoid's 30M
+frames every 10k), so ``run.eval_every_frames`` cannot turn a run into an evaluation loop."""
+
+
+def _check_evaluations(spec: RunSpec) -> None:
+    every = protocols.RunSettings.of(spec.settings).eval_every_frames
+    n = spec.budget // every + 1
+    if n > MAX_EVALUATIONS:
+        raise ValueError(f"run.eval_every_frames = {every} makes {n} evaluations in a budget of {spec.budget} env "
+                         f"steps; at most {MAX_EVALUATIONS} per run (raise eval_every_frames)")
 
 
 @dataclass(frozen=True)
@@ -36,6 +47,9 @@ class PlannedRun:
     action_repeat: int
     updates: int
     replay_bytes: int
+    network_bytes: int = 0
+    """The networks' memory while training (parameters, gradients, optimizer state, a batch's
+    activations), where the paper's plan figures give it."""
 
 
 def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: list[str] | None = None,
@@ -70,12 +84,14 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
                 ar = int(settings["env"].get("action_repeat", 1))
                 steps = agent_steps_for(spec.budget, ar)
                 try:
+                    _check_evaluations(spec)
                     figures = figures or paper.plan_figures(spec)
                 except ValueError as e:
                     if var:
                         raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None
                     raise RunError(f"{spec.key}: {e}") from None
-                runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"]))
+                runs.append(PlannedRun(spec, spec.budget, steps, ar, figures["updates"], figures["replay_bytes"],
+                                       int(figures.get("network_bytes", 0))))
     return proto, runs
 
 
@@ -112,16 +128,18 @@ MEMORY_FRACTION = 0.8  # leave room for the networks, the env and the OS
 
 
 def check_memory(runs: list[PlannedRun], workers: int, device: str) -> None:
-    """Refuse a plan whose concurrent replays would not fit, with the numbers."""
+    """Refuse a plan whose concurrent replays and networks would not fit, with the numbers."""
     if not runs:
         return
-    biggest = sorted((r.replay_bytes for r in runs), reverse=True)[:max(1, workers)]
-    need = sum(biggest)
+    biggest = sorted(runs, key=lambda r: r.replay_bytes + r.network_bytes, reverse=True)[:max(1, workers)]
+    replay = sum(r.replay_bytes for r in biggest)
+    nets = sum(r.network_bytes for r in biggest)
     have, what = available_memory(device)
-    if need > MEMORY_FRACTION * have:
-        raise RunError(f"replay would need {need / 2**30:.1f} GiB for {len(biggest)} concurrent run(s) but "
-                       f"{what} is {have / 2**30:.1f} GiB (limit {MEMORY_FRACTION:.0%}); lower --workers, the "
-                       "budget or replay_size")
+    if replay + nets > MEMORY_FRACTION * have:
+        lower = "the network sizes (agent.hidden, ...)" if nets > replay else "the budget or replay_size"
+        raise RunError(f"replay would need {replay / 2**30:.1f} GiB and the networks {nets / 2**30:.1f} GiB for "
+                       f"{len(biggest)} concurrent run(s) but {what} is {have / 2**30:.1f} GiB (limit "
+                       f"{MEMORY_FRACTION:.0%}); lower --workers or {lower}")
 
 
 PLAN_LINES = 12

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocols.settings import RunSettings, RunSettingsError
+from protocols.settings import MAX_FRAMES, RunSettings, RunSettingsError
 
 PROTOCOL_DIR = Path(__file__).parent
 SECTIONS = ("env", "agent", "run")
@@ -282,7 +282,7 @@ class _Reader:
 _SUFFIX = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
 
 
-MAX_BUDGET = 10**10
+MAX_BUDGET = MAX_FRAMES
 """Env steps per run beyond which nothing can be planned (replay sizes, counters, schedules)."""
 
 

@@ -9,34 +9,73 @@ of its fields, naming the file and the key, as it does for the other tables.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Any
 
 
 class RunSettingsError(ValueError):
-    """A ``run`` table holds an unknown key or a value of the wrong type."""
+    """A ``run`` table holds an unknown key, a value of the wrong type or one out of its range."""
+
+
+MAX_FRAMES = 10**10
+"""The most env steps a run can plan (``protocols.MAX_BUDGET``): the top of every frame count."""
+
+
+MAX_UTD = 10_000
+"""The most gradient updates per env step any schedule may ask for."""
+
+
+def ranged(default: Any, lo: float, hi: float) -> Any:
+    """A field whose numbers must lie in ``[lo, hi]`` (NaN and inf never do): the range is
+    declared beside the type and the docstring, as ``metadata["range"]``, and checked on load by
+    :func:`check_range` (here, and for the agent and env configs by ``harness.configs``)."""
+    return field(default=default, metadata={"range": (lo, hi)})
+
+
+def format_bound(x: float) -> str:
+    """1, 0.99, 65536, 1e10: a range's end as a person writes it."""
+    if float(x).is_integer() and abs(x) < 1e6:
+        return str(int(x))
+    mantissa, _, exp = f"{x:g}".partition("e")
+    return mantissa + (f"e{int(exp)}" if exp else "")
+
+
+def range_problem(value: Any, bounds: tuple[float, float] | None) -> str | None:
+    """Why a number is refused (not finite, or outside ``bounds``), or None when it fits; the
+    message names the value and the allowed range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    if not math.isfinite(value):
+        return f"{value!r} is not a finite number"
+    if bounds is None:
+        return None
+    lo, hi = bounds
+    if not lo <= value <= hi:
+        return f"{value!r} is outside the allowed range [{format_bound(lo)}, {format_bound(hi)}]"
+    return None
 
 
 @dataclass(frozen=True)
 class RunSettings:
     """Every key a protocol's ``run`` table may set, with its one default."""
 
-    eval_every_frames: int = 10_000
+    eval_every_frames: int = ranged(10_000, 1, MAX_FRAMES)
     """Env steps between evaluations (the first is at 0, the last at the budget)."""
-    eval_episodes: int = 10
+    eval_episodes: int = ranged(10, 1, 1000)
     """Episodes per evaluation."""
-    checkpoint_every_frames: int = 100_000
+    checkpoint_every_frames: int = ranged(100_000, 1, MAX_FRAMES)
     """Env steps between checkpoints (taken at the next episode boundary)."""
-    checkpoint_every_s: float = 600.0
+    checkpoint_every_s: float = ranged(600.0, 0, 1e7)
     """Seconds of work between checkpoints as well (taken at the next episode boundary), so a kill
     loses at most about this much whatever the budget; 0 turns the time-based ones off. Set only
     where a protocol or test wants another value: the default is not in any resolved table, so
     adding this field changed no settings hash."""
-    train_log_every_frames: int = 2_000
+    train_log_every_frames: int = ranged(2_000, 1, MAX_FRAMES)
     """Env steps between train.csv rows."""
-    seed_frames: int = 0
+    seed_frames: int = ranged(0, 0, MAX_FRAMES)
     """Env steps before the first gradient update (a parallel collector's warm-up)."""
-    random_steps: int = 0
+    random_steps: int = ranged(0, 0, MAX_FRAMES)
     """Env steps of uniform random actions at the start of training (see ``random_phase``)."""
     update_order: str = "before_env_step"
     """Where a training step's gradient updates fall (:class:`harness.offpolicy.OffPolicyTrainer`).
@@ -59,15 +98,15 @@ class RunSettings:
     is seeded at its first reset only and later resets continue its own stream, as the official
     REDQ/DroQ loop seeds ``env`` and ``test_env`` once (it also reseeds them every epoch, which
     this does not); a run resumed from a checkpoint then starts the env streams afresh."""
-    discount: float = 0.99
+    discount: float = ranged(0.99, 0, 1)
     """The return's discount factor."""
-    n_step: int = 1
+    n_step: int = ranged(1, 1, 1000)
     """Steps of the bootstrapped return stored in the replay."""
-    replay_size: int = 1_000_000
+    replay_size: int = ranged(1_000_000, 1, MAX_FRAMES)
     """Transitions the replay keeps (never more than the budget can fill)."""
     replay_short_tails: bool = False
     """:class:`agents.replay.ReplayConfig` ``short_tails`` (False: the official sampling)."""
-    num_collectors: int = 3
+    num_collectors: int = ranged(3, 1, 256)
     """Parallel collector processes (DroQ's driving tasks)."""
     utd_schedule: tuple[tuple[int, int], ...] | None = None
     """``[[env_steps, utd], ...]``: the update-to-data ratio from each env step on; None keeps
@@ -95,6 +134,9 @@ class RunSettings:
         for f in dataclasses.fields(cls):
             if f.name in table:
                 values[f.name] = _typed(f.name, table[f.name], f.default)
+                problem = range_problem(values[f.name], f.metadata.get("range"))
+                if problem:
+                    raise RunSettingsError(f"{f.name}: {problem}")
         return cls(**values)
 
     def replay_transitions(self, budget_transitions: int) -> int:
@@ -122,7 +164,16 @@ def _typed(name: str, value: Any, default: Any) -> Any:
             return None
         if not isinstance(value, (list, tuple)) or not all(isinstance(x, (list, tuple)) and len(x) == 2 for x in value):
             raise RunSettingsError(f"{name}: expected [[env_steps, utd], ...], got {value!r}")
-        return tuple((int(a), int(b)) for a, b in value)
+        out = []
+        for pair in value:
+            for x, bounds, what in zip(pair, ((0, MAX_FRAMES), (0, MAX_UTD)), ("env_steps", "utd")):
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or (math.isfinite(x) and x != int(x)):
+                    raise RunSettingsError(f"{name}: {what} must be a whole number, got {x!r}")
+                problem = range_problem(x, bounds)
+                if problem:
+                    raise RunSettingsError(f"{name}: {what} {problem}")
+            out.append((int(pair[0]), int(pair[1])))
+        return tuple(out)
     kind = type(default)
     if kind is str:
         choices = CHOICES.get(name)
@@ -135,6 +186,8 @@ def _typed(name: str, value: Any, default: Any) -> Any:
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise RunSettingsError(f"{name}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise RunSettingsError(f"{name}: {value!r} is not a finite number")
     if kind is int:
         if value != int(value):
             raise RunSettingsError(f"{name}: expected a whole number, got {value!r}")

@@ -15,6 +15,7 @@ refuses an unknown key or a mistyped value when the plan is made (``harness.conf
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,6 +79,10 @@ def read_arm_file(path: str) -> tuple[str, dict[str, dict[str, Any]]]:
         data = tomllib.loads(p.read_text())
     except FileNotFoundError:
         raise VariantError(f"--arm-file {path}: file not found") from None
+    except IsADirectoryError:
+        raise VariantError(f"--arm-file {path}: is a directory; give a TOML file of [env]/[agent]/[run] tables") from None
+    except OSError as e:
+        raise VariantError(f"--arm-file {path}: cannot be read ({e.strerror or e})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise VariantError(f"--arm-file {path}: not valid TOML: {e}") from None
     name = data.pop("name", p.stem)
@@ -136,6 +141,9 @@ def check_delta(proto, delta: dict[str, dict[str, Any]], where: str) -> None:
     known = known_values(proto)
     for s, table in delta.items():
         for k, v in table.items():
+            for x in _numbers(v):
+                if not math.isfinite(x):
+                    raise VariantError(f"{where}: {s}.{k}: {x!r} is not a finite number")
             if s == "run":
                 try:
                     RunSettings.from_table({k: v})
@@ -154,10 +162,26 @@ def check_delta(proto, delta: dict[str, dict[str, Any]], where: str) -> None:
                 raise VariantError(f"{where}: {s}.{k}: expected a whole number, got {v!r}")
 
 
+def _numbers(v: Any):
+    """Every number in a value, lists and tables included."""
+    if isinstance(v, bool):
+        return
+    if isinstance(v, (int, float)):
+        yield v
+    elif isinstance(v, (list, tuple)):
+        for x in v:
+            yield from _numbers(x)
+    elif isinstance(v, dict):
+        for x in v.values():
+            yield from _numbers(x)
+
+
 def format_value(v: Any) -> str:
     """The value as the arm's name writes it: the shorter of 0.0003 and 3e-4, true, [1,2]."""
     if isinstance(v, bool):
         return "true" if v else "false"
+    if isinstance(v, float) and not math.isfinite(v):
+        return repr(v)  # nan, inf: refused by check_delta, but a name never fails
     if isinstance(v, float):
         plain = repr(v)
         mantissa, _, exp = f"{v:.12e}".partition("e")

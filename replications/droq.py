@@ -29,7 +29,7 @@ import torch
 
 from agents.replay import ReplayConfig, replay_bytes
 from agents.networks import count_parameters
-from agents.sac import Actor, SACAgent, SACConfig
+from agents.sac import Actor, SACAgent, SACConfig, network_bytes
 from harness.collectors import CollectorConfig, ParallelCollectorTrainer, utd_at, validate_schedule
 from harness.configs import config_from
 from envs import probe
@@ -274,15 +274,17 @@ def plan_figures(spec: RunSpec) -> dict:
     with no server is refused here, so the CLI exits 2 with the adapter's one line."""
     if suite(spec) == "driving" and spec.settings["env"].get("sim", "highway") == "carla":
         _probe_carla(spec)
-    agent_config(spec)
+    cfg = agent_config(spec)
     if suite(spec) == "driving":
-        rb = replay_bytes(ReplayConfig(capacity=RunSettings.of(spec.settings).replay_size, obs_shape=(24,),
-                                       action_dim=2))  # the lane observation: 24 floats
+        obs_dim, action_dim = 24, 2  # the lane observation: 24 floats
+        rb = replay_bytes(ReplayConfig(capacity=RunSettings.of(spec.settings).replay_size, obs_shape=(obs_dim,),
+                                       action_dim=action_dim))
     else:
         env = spec.settings["env"]
         obs_dim, action_dim = _mujoco_dims(env["id"], bool(env.get("full_observation", False)))
         rb = replay_bytes(replay_config(spec, obs_dim, action_dim))
-    return {"updates": planned_updates(spec), "replay_bytes": rb}
+    return {"updates": planned_updates(spec), "replay_bytes": rb,
+            "network_bytes": network_bytes(cfg, obs_dim, action_dim)}
 
 
 PAPER = Paper("droq", build_trainer, plan_figures, LEARNING_DISABLED)

@@ -7,7 +7,9 @@ The same builder serves RAD (replications/rad.py) and DrQ-v2's "SAC instead of D
 
 from __future__ import annotations
 
-from agents.pixel_sac import PixelSACAgent, PixelSACConfig
+import functools
+
+from agents.pixel_sac import PixelSACAgent, PixelSACConfig, network_bytes
 from harness.configs import config_from
 from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
@@ -35,7 +37,8 @@ def build_trainer(spec: RunSpec) -> OffPolicyTrainer:
 def plan_figures(spec: RunSpec) -> dict:
     """What --dry-run shows: critic updates (one per ``update_every_steps`` agent steps after the
     seed frames) and the replay's memory once full."""
-    return dmc_plan_figures(spec, agent_config(spec).update_every_steps)
+    cfg = agent_config(spec)
+    return dmc_plan_figures(spec, cfg.update_every_steps, functools.partial(network_bytes, cfg))
 
 
 # Learning disabled for replicate.lr0_control: lr 0 for the networks and the temperature, so no

@@ -6,7 +6,9 @@ The agent is agents/drqv2.py; the trainer is the shared pixel one (replications/
 
 from __future__ import annotations
 
-from agents.drqv2 import DrQv2Agent, DrQv2Config
+import functools
+
+from agents.drqv2 import DrQv2Agent, DrQv2Config, network_bytes
 from harness.configs import config_from
 from harness.offpolicy import OffPolicyTrainer
 from harness.paper import Paper
@@ -32,7 +34,8 @@ def plan_figures(spec: RunSpec) -> dict:
     """What --dry-run shows: gradient updates and the replay's memory once full."""
     if spec.learner == "drq":
         return drq.plan_figures(spec)
-    return dmc_plan_figures(spec, agent_config(spec).update_every_steps)
+    cfg = agent_config(spec)
+    return dmc_plan_figures(spec, cfg.update_every_steps, functools.partial(network_bytes, cfg))
 
 
 # Learning disabled for replicate.lr0_control: with lr 0 no gradient step can change the policy,

@@ -69,11 +69,20 @@ def memory_bytes(spec: RunSpec) -> int:
     return replay_bytes(dataclasses.replace(replay_config(spec, env_cfg), action_dim=6))
 
 
-def dmc_plan_figures(spec: RunSpec, update_every_steps: int) -> dict:
-    """Gradient updates (one per ``update_every_steps`` agent steps after the seed frames) and
-    the replay's memory once full, for any pixel paper on the DMC trainer."""
+PLAN_ACTION_DIM = 6
+"""The action size the plan assumes before any env is made (the suite's walker/cheetah)."""
+
+
+def dmc_plan_figures(spec: RunSpec, update_every_steps: int, network_bytes=None) -> dict:
+    """Gradient updates (one per ``update_every_steps`` agent steps after the seed frames), the
+    replay's memory once full and (``network_bytes(obs_shape, action_dim)``, the agent's) the
+    networks' while training, for any pixel paper on the DMC trainer."""
     env_cfg = env_config(spec)
     steps = agent_steps_for(spec.budget, env_cfg.action_repeat)
     seed_steps = RunSettings.of(spec.settings).seed_frames // env_cfg.action_repeat
     updates = max(0, steps - seed_steps) // update_every_steps
-    return {"updates": updates, "replay_bytes": memory_bytes(spec)}
+    out = {"updates": updates, "replay_bytes": memory_bytes(spec)}
+    if network_bytes is not None:
+        size = env_cfg.render_size or env_cfg.image_size
+        out["network_bytes"] = network_bytes((3 * env_cfg.frame_stack, size, size), PLAN_ACTION_DIM)
+    return out

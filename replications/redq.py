@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from agents.replay import ReplayConfig, replay_bytes
-from agents.sac import SACAgent, SACConfig
+from agents.sac import SACAgent, SACConfig, network_bytes
 from envs.mujoco import make_mujoco
 from harness.configs import config_from
 from envs import probe
@@ -80,7 +80,8 @@ def plan_figures(spec: RunSpec) -> dict:
     obs_dim, action_dim, _ = _probe(spec)
     seed = RunSettings.of(spec.settings).seed_frames
     updates = max(0, spec.budget - seed) * cfg.utd
-    return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim))}
+    return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim)),
+            "network_bytes": network_bytes(cfg, obs_dim, action_dim)}
 
 
 # Learning disabled for replicate.lr0_control: with lr 0 no gradient step changes a network, so
