@@ -226,6 +226,8 @@ def from_cli(proto, sets: list[str], arm_file: str | None) -> Variant | None:
     set_delta: dict[str, dict[str, Any]] = {}
     for text in sets:
         s, k, v = parse_set(text)
+        if k in set_delta.get(s, {}):
+            raise VariantError(f"--set {text}: {s}.{k} is set twice (once is enough; the last would win)")
         check_delta(proto, {s: {k: v}}, f"--set {text}")
         set_delta.setdefault(s, {})[k] = v
         source.append(f"--set {text}")

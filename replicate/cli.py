@@ -39,6 +39,8 @@ def cmd_report(argv: list[str]) -> int:
     dirs = rep.sweep_dirs(root)
     if not dirs:
         raise UsageError(f"{root}: no runs found (expected PAPER/TIER/ARM/TASK/seed_S/manifest.json below it)")
+    if a.against and history.against_problem(root, Path(a.against)):
+        raise UsageError(history.against_problem(root, Path(a.against)))
     code = EXIT_OK
     for d in dirs:
         try:

@@ -13,8 +13,8 @@ from harness.backends import BackendOptions, BackendUnavailable, check_backend
 from harness.runner import RunError, prepare
 from protocols import variants
 from replicate import guard
-from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, no_duplicates, parse_seeds,
-                             resolve_device)
+from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, check_workers, no_duplicates,
+                             parse_seeds, resolve_device)
 from replications import PAPERS
 from reports import report as rep
 from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
@@ -72,8 +72,7 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     no_duplicates("--arms", a.arms)
     no_duplicates("--tasks", a.tasks)
     check_out(a.out)
-    if a.workers is not None and a.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    check_workers(a.workers)
     device = resolve_device(a.device)
     if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
         os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"

@@ -4,6 +4,7 @@ error it raises, the exit codes of DESIGN.md, and the two argument parsers every
 from __future__ import annotations
 
 import argparse
+import os
 
 from protocols import parse_seeds as parse
 
@@ -76,6 +77,18 @@ def no_duplicates(flag: str, items) -> None:
         if x in seen:
             raise UsageError(f"{flag}: {x} is given twice")
         seen.add(x)
+
+
+def check_workers(workers: int | None) -> None:
+    """Refuse a worker count below 1 or above this machine's cores, at once (a pool of more
+    local runs than cores only slows each one, and an absurd count must not be planned for)."""
+    if workers is None:
+        return
+    cores = os.cpu_count() or 1
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if workers > cores:
+        raise UsageError(f"--workers {workers}: this machine has {cores} CPU core(s), so at most {cores} runs at once")
 
 
 def check_out(path: str) -> None:

@@ -218,6 +218,21 @@ def print_comparison(title: str, rows: list[dict], file=None) -> bool:
     return any(r["change"] == "regression" for r in rows)
 
 
+def against_problem(root: Path, other: Path) -> str | None:
+    """Why ``--against OTHER`` cannot be compared with ROOT (missing, no sweep below it, no
+    paper/tier in common), or None: a nightly whose baseline has a typo must not pass."""
+    if not other.is_dir():
+        return f"--against {other}: no such directory"
+    theirs = {(d.parent.name, d.name) for d in rep.sweep_dirs(other)}
+    if not theirs:
+        return f"--against {other}: no runs found (expected PAPER/TIER/ARM/TASK/seed_S/manifest.json below it)"
+    mine = {(d.parent.name, d.name) for d in rep.sweep_dirs(root)}
+    if not mine & theirs:
+        return (f"--against {other}: no paper/tier in common with {root} (it has "
+                f"{', '.join(sorted(f'{p}/{t}' for p, t in theirs))})")
+    return None
+
+
 def compare_dirs(root: Path, other: Path) -> int:
     """``replicate report ROOT --against OTHER``: every paper/tier in both, like with like."""
     mine = {(d.parent.name, d.name): d for d in rep.sweep_dirs(root)}

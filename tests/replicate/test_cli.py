@@ -72,7 +72,7 @@ def test_dry_run_echoes_env_and_agent_steps_and_memory(capsys):
 
 
 def test_plan_that_does_not_fit_in_ram_is_refused_with_numbers(capsys):
-    code, out, err = run_cli(["drqv2", "--tasks", "humanoid_run", "--seeds", "0", "--workers", "4",
+    code, out, err = run_cli(["drqv2", "--tasks", "humanoid_run", "--seeds", "0", "--workers", "1",
                               "--dry-run"], capsys)
     assert code == 2 and "replay would need" in err and "GiB" in err and "RAM available" in err
 
