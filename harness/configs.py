@@ -19,6 +19,10 @@ def config_from(cls, table: dict, **extra):
     if unknown:
         raise ValueError(f"unknown {cls.__name__} setting(s): {', '.join(sorted(unknown))}")
     check_types(cls, table)
+    hints = _hints(cls)
+    for key, value in table.items():  # a TOML list for a tuple field (log_std_bounds, augmentations)
+        if _tuple_args(hints.get(key)) is not None and isinstance(value, list):
+            d[key] = tuple(value)
     return cls(**d)
 
 
@@ -28,16 +32,16 @@ def check_types(cls, table: dict) -> None:
     (``metadata["range"]``, :func:`protocols.settings.ranged`). Only plain annotations are
     judged for type (bool, int, float, str, and those or None); any other annotation accepts
     the value as before, but a NaN or an infinity is refused in any numeric field."""
-    try:
-        hints = typing.get_type_hints(cls)
-    except Exception:  # an annotation that cannot be resolved is not ours to judge
-        hints = {}
+    hints = _hints(cls)
     ranges = {f.name: f.metadata.get("range") for f in dataclasses.fields(cls)}
     for key, value in table.items():
         allowed = _plain(hints.get(key))
         if allowed is not None and not _fits(value, allowed):
             want = " or ".join("none" if t is type(None) else t.__name__ for t in allowed)
             raise ValueError(f"{cls.__name__}.{key}: expected {want}, got {type(value).__name__} {value!r}")
+        items = _tuple_args(hints.get(key))
+        if items is not None:
+            _check_tuple(f"{cls.__name__}.{key}", value, items)
         for x in (value if isinstance(value, (list, tuple)) else (value,)):
             problem = range_problem(x, ranges.get(key))
             if problem:
@@ -53,6 +57,35 @@ def unranged_fields(cls) -> list[str]:
         if (int in allowed or float in allowed) and "range" not in f.metadata:
             out.append(f.name)
     return out
+
+
+def _hints(cls) -> dict:
+    try:
+        return typing.get_type_hints(cls)
+    except Exception:  # an annotation that cannot be resolved is not ours to judge
+        return {}
+
+
+def _tuple_args(hint) -> tuple | None:
+    """``(int, int)`` for ``tuple[int, int]``, ``(str, ...)`` for ``tuple[str, ...]``: a tuple
+    of plain items; None for any other annotation."""
+    if typing.get_origin(hint) is not tuple:
+        return None
+    args = typing.get_args(hint)
+    if args and all(a in (bool, int, float, str) for a in args if a is not Ellipsis):
+        return args
+    return None
+
+
+def _check_tuple(name: str, value, items: tuple) -> None:
+    """ValueError unless ``value`` is a list (or tuple) of the annotation's items."""
+    each = items[:1] * len(value) if len(items) == 2 and items[1] is Ellipsis and isinstance(value, (list, tuple)) \
+        else items
+    shape = f"a list of {items[0].__name__}" if items[-1] is Ellipsis else \
+        f"a list of {len(items)} ({', '.join(t.__name__ for t in items)})"
+    if not isinstance(value, (list, tuple)) or len(value) != len(each) or \
+            not all(_fits(x, (t,)) for x, t in zip(value, each)):
+        raise ValueError(f"{name}: expected {shape}, got {type(value).__name__} {value!r}")
 
 
 def _plain(hint) -> tuple | None:

@@ -69,8 +69,6 @@ def agent_config(spec: RunSpec) -> SACConfig:
     agent = dict(spec.settings["agent"])
     if suite(spec) == "driving":
         agent["utd"] = 1
-    if "log_std_bounds" in agent:
-        agent["log_std_bounds"] = tuple(agent["log_std_bounds"])
     return config_from(SACConfig, agent, device=spec.device).validate()
 
 

@@ -24,8 +24,6 @@ def agent_config(spec: RunSpec) -> PixelSACConfig:
     agent = dict(spec.settings["agent"])
     if spec.paper == "drqv2":
         agent = {k: v for k, v in agent.items() if k not in DDPG_ONLY}
-    if "augmentations" in agent:
-        agent["augmentations"] = tuple(agent["augmentations"])
     return config_from(PixelSACConfig, agent, device=spec.device).validate()
 
 

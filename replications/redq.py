@@ -38,8 +38,6 @@ def agent_config(spec: RunSpec) -> SACConfig:
     """The arm's SACConfig, validated: N < M, M < 1, G < 1 or dropout outside [0, 1) raise here,
     so ``--dry-run`` and the sweep's plan refuse them before any run starts."""
     agent = {**spec.settings["agent"], "discount": RunSettings.of(spec.settings).discount}
-    if "log_std_bounds" in agent:
-        agent["log_std_bounds"] = tuple(agent["log_std_bounds"])
     return config_from(SACConfig, agent, device=spec.device).validate()
 
 

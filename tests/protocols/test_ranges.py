@@ -103,6 +103,8 @@ def run_cli(args, capsys):
     ("agent.hidden=0", "SACConfig.hidden: 0 is outside the allowed range"),
     ("agent.lr=-1", "SACConfig.lr: -1 is outside the allowed range"),
     ("agent.utd_schedule=[[0,nan]]", "nan is not a finite number"),
+    ("agent.log_std_bounds=0", "SACConfig.log_std_bounds: expected a list of 2 (float, float), got int 0"),
+    ("agent.log_std_bounds=[1,2,3]", "SACConfig.log_std_bounds: expected a list of 2"),
 ])
 def test_a_set_out_of_range_exits_2_with_one_line_naming_key_value_and_range(setting, needle, tmp_path, capsys):
     code, _, err = run_cli(["redq", "--tier", "ci", "--dry-run", "--no-estimate", "--out", str(tmp_path),

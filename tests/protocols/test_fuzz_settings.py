@@ -1,0 +1,179 @@
+"""A property-based fuzz of the settings surface (issue 30, item 2), with hypothesis.
+
+For every settable key (every ``run`` setting, every field of the paper's agent and env configs,
+and a key no config has), boundary values (each end of the declared range and a step past it,
+zero, -1, NaN, +-inf, 1e9, 2**63) and random values of every TOML type go through the real CLI
+(``replicate PAPER --tier ci --dry-run --set SECTION.KEY=VALUE``). Each either plans (exit 0) or
+is refused with exit 2 and one line on stderr; nothing else: no traceback, no other code, no hang.
+A small sample of values that plan is then run, a real run at a toy budget, to a finished record
+(done.json, every evaluation row in eval.csv) whose returns are finite.
+
+Bounded for CI: a fixed number of examples, no shrinking past a few seconds, an alarm per
+example; about half a minute in all on two cores.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import math
+import signal
+from pathlib import Path
+
+import pytest
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agents.drqv2 import DrQv2Config
+from agents.sac import SACConfig
+from envs.dmc import DMCConfig
+from harness import sweep
+from harness.runner import execute
+from protocols import variants
+from protocols.settings import RunSettings
+from replicate import cli
+from replications import PAPERS
+
+EXTRA = ("device", "task")  # given by the runner, not settable
+
+
+def _fields(cls, section: str) -> list[tuple[str, str, object]]:
+    return [(section, f.name, f.metadata.get("range")) for f in dataclasses.fields(cls) if f.name not in EXTRA]
+
+
+KEYS = {
+    "redq": _fields(RunSettings, "run") + _fields(SACConfig, "agent")
+    + [("env", "full_observation", None), ("agent", "nosuch", None), ("env", "nosuch", None)],
+    "drqv2": _fields(RunSettings, "run") + _fields(DrQv2Config, "agent") + _fields(DMCConfig, "env")
+    + [("agent", "nosuch", None)],
+}
+
+
+def toml(v) -> str:
+    """The value as ``--set`` reads it (a TOML value; a bare word is a string)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, list):
+        return "[" + ", ".join(toml(x) for x in v) + "]"
+    return str(v)
+
+
+def boundary(bounds) -> list:
+    out = [0, -1, 1, 0.5, math.nan, math.inf, -math.inf, 1e9, 2**63, -(2**63), 1e300, True, "x", "", [], [1, 2],
+           [[0, 1]], [[0, math.nan]]]
+    if bounds:
+        lo, hi = bounds
+        out += [lo, hi, lo - 1, hi + 1, lo - 1e-9, hi * 10 + 1, (lo + hi) / 2]
+    return out
+
+
+def values(bounds):
+    return st.one_of(
+        st.sampled_from(boundary(bounds)),
+        st.integers(min_value=-(2**70), max_value=2**70),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.booleans(),
+        st.text(alphabet=st.characters(blacklist_categories=("Cs", "Cc")), max_size=6),
+        st.lists(st.integers(min_value=-3, max_value=10**6), max_size=3),
+    )
+
+
+def setting(paper: str):
+    return st.sampled_from(KEYS[paper]).flatmap(
+        lambda k: st.tuples(st.just(k[0]), st.just(k[1]), values(k[2])))
+
+
+class Hang(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def alarm(seconds: int):
+    def fire(signum, frame):
+        raise Hang(f"no answer within {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, fire)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def dry_run(paper: str, text: str, out: Path) -> tuple[int, str]:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), alarm(30):
+        code = cli.main([paper, "--tier", "ci", "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(out),
+                         "--set", text])
+    return code, err.getvalue()
+
+
+FUZZ = settings(max_examples=120, deadline=None, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+@pytest.mark.parametrize("paper", sorted(KEYS))
+def test_every_setting_plans_or_is_refused_with_one_line(paper, tmp_path):
+    @FUZZ
+    @given(setting(paper))
+    def check(kv):
+        section, key, value = kv
+        text = f"{section}.{key}={toml(value)}"
+        code, err = dry_run(paper, text, tmp_path)
+        assert code in (0, 2), (text, code, err)
+        assert "Traceback" not in err, (text, err)
+        if code == 2:
+            lines = err.strip().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+
+    check()
+
+
+TOY = {"run": {"seed_frames": 40, "random_steps": 40, "eval_every_frames": 30, "eval_episodes": 1,
+               "checkpoint_every_frames": 30, "train_log_every_frames": 30, "replay_size": 1000},
+       "agent": {"utd": 1, "batch_size": 8, "hidden": 8, "num_critics": 2}}
+"""The toy run the sampled values go on top of: 60 env steps of InvertedPendulum, 20 updates."""
+
+
+def small(bounds, default):
+    """Values that plan and stay cheap for a real run: the low end of the range, the default."""
+    lo, hi = bounds
+    return st.sampled_from(sorted({x for x in (lo, min(hi, lo + 1), default) if x is not None}, key=str))
+
+
+REAL = [k for k in _fields(RunSettings, "run") + _fields(SACConfig, "agent") if k[2] is not None]
+
+
+@settings(max_examples=4, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(kv=st.sampled_from(REAL).flatmap(lambda k: st.tuples(st.just(k), small(k[2], next(
+    f.default for f in dataclasses.fields(RunSettings if k[0] == "run" else SACConfig) if f.name == k[1])))))
+def test_a_sample_of_values_that_plan_runs_to_a_finished_record(kv, tmp_path_factory):
+    (section, key, _), value = kv
+    out = tmp_path_factory.mktemp("run")
+    proto = PAPERS["redq"].protocol()
+    sets = [f"{s}.{k}={toml(v)}" for s, t in TOY.items() for k, v in t.items() if (s, k) != (section, key)]
+    sets.append(f"{section}.{key}={toml(value)}")
+    var = variants.from_cli(proto, sets, None)
+    try:
+        _, runs = sweep.plan(PAPERS["redq"], "ci", str(out), budget=60, seeds=(0,), variant=var)
+    except sweep.RunError as e:  # refused at plan time: one line, as the CLI prints it
+        assert "\n" not in str(e)
+        return
+    run = next(r for r in runs if r.spec.derived)
+    with alarm(120):
+        status = execute(run.spec, PAPERS["redq"].build_trainer, quiet=True)
+    d = Path(run.spec.run_dir)
+    done = json.loads((d / "done.json").read_text())
+    assert status == done["status"] and status in ("ok", "diverged"), (sets[-1], done.get("reason"))
+    rows = (d / "eval.csv").read_text().strip().splitlines()[1:]
+    every = RunSettings.of(run.spec.settings).eval_every_frames
+    assert len(rows) == len(range(0, 60, every)) + 1, (sets[-1], rows)
+    if status == "ok":
+        assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
