@@ -3,10 +3,14 @@ sweep's tier directory (held by ``replicate PAPER`` and ``replicate report``).
 
 The lock is a file created with ``O_CREAT | O_EXCL``, which is atomic on local filesystems and on
 the shared ones Slurm sites use (NFSv3 and v4 with Linux clients, Lustre, GPFS/Spectrum Scale,
-BeeGFS); it holds ``{"pid", "host", "started"}`` and a thread touches its mtime every
-``HEARTBEAT_S`` while it is held. A lock is stale, and is taken over, when its holder is on this
-host and its pid is gone, or when its heartbeat is older than ``STALE_S`` (a node that died, a
-pid reused). Taking over goes through a second exclusive file (``.lock.break``), so two processes
+BeeGFS); it holds ``{"pid", "host", "started", "pid_started"}`` and a thread touches its mtime
+every ``HEARTBEAT_S`` while it is held. Whether a lock is stale, and taken over, depends on where
+its holder is. On this host, liveness alone decides: stale when its pid is gone or is now another
+process (its start time differs from ``pid_started``), never for its age, so a sweep suspended
+for an hour (Ctrl-Z, a Slurm suspend) stays the owner. On another host, whose pids cannot be
+asked, the heartbeat decides: stale when it is older than ``STALE_S`` (a node that died). A lock
+file that is not a lock's JSON (damaged, or another program's) is refused as unreadable, saying
+so, unless its mtime is older than ``STALE_S``. Taking over goes through a second exclusive file (``.lock.break``), so two processes
 that both find the same stale lock cannot both take it. Locks are re-entrant within a process
 (the sweep writes its report under its own lock).
 """
@@ -34,8 +38,25 @@ class Locked(RuntimeError):
 
 
 def _describe(info: dict, path: Path) -> str:
+    if not _readable(info):
+        return (f"{path.parent} has an unreadable lock file {path} (not the pid/host record a replicate lock "
+                f"holds); remove it if no replicate process is using {path.parent}")
     return (f"{path.parent} is in use by pid {info.get('pid')} on {info.get('host')} since "
             f"{info.get('started')} (lock {path}; remove it only if that process is gone)")
+
+
+def _readable(info: dict) -> bool:
+    return isinstance(info.get("host"), str) and isinstance(info.get("pid"), int) and not isinstance(info["pid"], bool)
+
+
+def _start_time(pid: int) -> float | None:
+    """When process ``pid`` started (seconds since the epoch), or None where it cannot be told."""
+    try:
+        import psutil
+
+        return float(psutil.Process(int(pid)).create_time())
+    except Exception:  # gone, not permitted, or no psutil: judged by the pid alone
+        return None
 
 
 def _read(path: Path) -> dict | None:
@@ -66,11 +87,14 @@ def _alive(pid) -> bool:
 
 
 def stale(path: Path, info: dict) -> bool:
-    if _age(path) > STALE_S:
-        return True
-    if info.get("host") == socket.gethostname() and "pid" in info:
-        return not _alive(info["pid"])
-    return False
+    """Whether the lock's holder is gone: on this host by its pid (and that pid's start time),
+    however old the heartbeat; on another host, or unreadable, by the heartbeat's age."""
+    if _readable(info) and info["host"] == socket.gethostname():
+        if not _alive(info["pid"]):
+            return True
+        then, now = info.get("pid_started"), _start_time(info["pid"])
+        return isinstance(then, (int, float)) and now is not None and abs(now - then) > 1.0  # pid reused
+    return _age(path) > STALE_S
 
 
 def _create(path: Path) -> bool:
@@ -80,7 +104,7 @@ def _create(path: Path) -> bool:
         return False
     with os.fdopen(fd, "w") as f:
         json.dump({"pid": os.getpid(), "host": socket.gethostname(),
-                   "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, f)
+                   "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "pid_started": _start_time(os.getpid())}, f)
         f.flush()
         os.fsync(f.fileno())
     return True
@@ -118,6 +142,9 @@ def acquire(directory: Path) -> Path:
             info = _read(path)
             if info is None:
                 continue  # released in between: try again
+            if not _readable(info) and _age(path) < 1.0:
+                time.sleep(0.2)  # created an instant ago and being written: read it again
+                continue
             if not stale(path, info):
                 raise Locked(_describe(info, path))
             if _take_over(path):

@@ -477,6 +477,65 @@ def test_a_lock_whose_heartbeat_stopped_is_stale_even_from_another_host(tmp_path
     assert not path.exists()
 
 
+def test_a_live_holder_on_this_host_keeps_its_lock_however_old_its_heartbeat(tmp_path):
+    """A sweep suspended past STALE_S (Ctrl-Z, a Slurm suspend) is alive: its lock is not taken
+    (issue 30, item 6); before, the heartbeat's age alone made it stale on any host."""
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = _holder(run)
+    try:
+        holder.send_signal(signal.SIGSTOP)  # no heartbeat while suspended
+        old = time.time() - locks.STALE_S - 600
+        os.utime(run / ".lock", (old, old))
+        p = run_toy(run)
+        assert p.returncode == 2, p.stderr
+        assert f"in use by pid {holder.pid} on {socket.gethostname()} since " in p.stderr
+        assert not (run / "eval.csv").exists()
+    finally:
+        holder.send_signal(signal.SIGCONT)
+        holder.kill()
+        holder.wait()
+
+
+def test_a_lock_whose_pid_now_names_another_process_is_stale(tmp_path):
+    """The pid is alive but started after the lock's holder did: a reused pid, so the lock is taken."""
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / ".lock").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "started": "then",
+                                         "pid_started": locks._start_time(os.getpid()) - 3600}))
+    path = locks.acquire(d)
+    info = json.loads(path.read_text())
+    assert info["pid"] == os.getpid() and abs(info["pid_started"] - locks._start_time(os.getpid())) < 1
+    locks.release(path)
+
+
+@pytest.mark.parametrize("text", ["garbage", "", "[1, 2]", '{"pid": null, "host": null}'])
+def test_an_unreadable_lock_file_says_so_in_one_line(tmp_path, text):
+    """Before: 'in use by pid None on None since None'."""
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / ".lock").write_text(text)
+    old = time.time() - 5
+    os.utime(d / ".lock", (old, old))
+    with pytest.raises(locks.Locked) as e:
+        locks.acquire(d)
+    msg = str(e.value)
+    assert "unreadable lock file" in msg and str(d / ".lock") in msg and "None" not in msg and "\n" not in msg
+    old = time.time() - locks.STALE_S - 1  # untouched for longer than a heartbeat: nobody holds it
+    os.utime(d / ".lock", (old, old))
+    locks.release(locks.acquire(d))
+
+
+def test_an_unreadable_lock_refuses_the_real_run_with_one_line(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").write_text("garbage")
+    old = time.time() - 5
+    os.utime(run / ".lock", (old, old))
+    p = run_toy(run)
+    assert p.returncode == 2 and "unreadable lock file" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
 def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
     tier = tmp_path / "redq" / "ci"
     tier.mkdir(parents=True)
