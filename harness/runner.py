@@ -257,6 +257,10 @@ class _LoopState:
     mid_episode: bool = False
     """Taken mid-episode: only the final checkpoint of a run that never reached a boundary one.
     A larger budget continues from it, but cuts that episode (not exactly a straight run)."""
+    eval_rows: int | None = None
+    """eval.csv rows up to and with ``last_eval``: a resume whose eval.csv holds fewer (the file
+    lost, or cut short) moves the records aside and starts over rather than go on with rows
+    missing. None in checkpoints written before it was recorded."""
     acc: dict = field(default_factory=dict)
 
 
@@ -441,6 +445,7 @@ class _RunLoop:
                     records.read_rows(self.run_dir / name)
                 except records.Damaged as e:
                     raise ckpt.CorruptCheckpoint(f"{self.run_dir / name}: {e}") from None
+            self.check_eval_rows(ls)
             try:
                 trainer.load_state_dict(saved["trainer"])
             except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as e:
@@ -462,6 +467,20 @@ class _RunLoop:
         if not self.quiet:
             print(f"{spec.key}: resuming from {trainer.env_steps} frames", file=sys.stderr)
         return restore
+
+    def check_eval_rows(self, ls: _LoopState) -> None:
+        """CorruptCheckpoint when eval.csv holds fewer rows up to the checkpoint's last evaluation
+        than the checkpoint counted (the one row it can put back aside): the records disagree
+        with the checkpoint, and going on would end ok with evaluations missing."""
+        if ls.eval_rows is None or ls.last_eval is None:
+            return
+        path = self.run_dir / "eval.csv"
+        have = [r for r in records.read_rows(path) if float(r["env_steps"]) <= ls.last_eval["env_steps"]]
+        last_kept = bool(have) and float(have[-1]["env_steps"]) == ls.last_eval["env_steps"]
+        if len(have) + (0 if last_kept else 1) < ls.eval_rows:
+            what = f"has {len(have)}" if path.exists() else "is missing, with"
+            raise ckpt.CorruptCheckpoint(f"{path} {what} of the {ls.eval_rows} evaluation rows the checkpoint "
+                                         "knew; its records disagree with it")
 
     def truncate_logs(self) -> dict | None:
         """Keep the rows the checkpoint knew of; the eval row to restore when the file lost it."""
@@ -566,6 +585,7 @@ class _RunLoop:
         due = trainer.env_steps >= self.ls.next_eval
         self.ls.last_eval = {"env_steps": trainer.env_steps, "agent_steps": trainer.agent_steps,
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
+        self.ls.eval_rows = (self.ls.eval_rows or 0) + 1
         self.progress.end_eval(self.last_eval)
         self.eval_log.write(self.last_eval)
         if self.live:

@@ -365,6 +365,35 @@ def test_a_damaged_checkpoint_is_moved_aside(bad, interrupted_run, straight):
         assert (aside / "checkpoint.pt").read_bytes() == bad
 
 
+@pytest.mark.parametrize("loss", ["eval.csv and done.json deleted", "eval.csv cut short", "interrupted, eval.csv cut"])
+def test_records_that_disagree_with_the_checkpoint_are_moved_aside_and_the_run_starts_over(loss, tmp_path, straight):
+    """A finished run whose eval.csv lost rows, checkpoint kept, used to resume and end ok with 2
+    of its 8 rows; now it says so in one line, keeps what it has aside and ends with every row
+    (issue 30, item 5)."""
+    run = tmp_path / "run"
+    if loss.startswith("interrupted"):
+        assert run_toy(run, faults={"signal_at_step": 45}).returncode == 130
+    else:
+        assert run_toy(run).returncode == 0
+    lines = (run / "eval.csv").read_text().splitlines(keepends=True)
+    if loss == "eval.csv and done.json deleted":
+        (run / "eval.csv").unlink()
+        (run / "done.json").unlink()
+    else:
+        (run / "eval.csv").write_text("".join(lines[:1] + lines[1:3]))  # the header and 2 rows
+        (run / "done.json").unlink(missing_ok=True)
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    no_traceback(p)
+    said = [line for line in p.stderr.splitlines() if "evaluation rows the checkpoint knew" in line]
+    assert len(said) == 1 and "moved it and the run's CSVs to aside-" in said[0], p.stderr
+    assert rows(run) == straight and json.loads((run / "done.json").read_text())["status"] == "ok"
+    (aside,) = [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert (aside / "checkpoint.pt").exists()
+    if loss != "eval.csv and done.json deleted":
+        assert (aside / "eval.csv").read_text() == "".join(lines[:1] + lines[1:3])
+
+
 def test_a_checkpoint_copied_from_another_seed_is_refused(tmp_path):
     other, run = tmp_path / "seed_1", tmp_path / "seed_0"
     assert run_toy(other, seed=1, faults={"signal_at_step": 21}).returncode == 130
