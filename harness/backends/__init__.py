@@ -52,9 +52,11 @@ def check_backend(backend: str, options: BackendOptions | None = None) -> None:
         if options.cluster is None:
             import shutil
 
-            if shutil.which("sbatch") is None:
-                raise BackendUnavailable("--backend slurm: no Slurm here (sbatch is not on PATH); run on a "
-                                         "login node, or use --backend local")
+            missing = [c for c in ("sbatch", "srun") if shutil.which(c) is None]
+            if missing:
+                verb = "is" if len(missing) == 1 else "are"
+                raise BackendUnavailable(f"--backend slurm: no Slurm here ({' and '.join(missing)} {verb} not on PATH); "
+                                         "run on a login node, or use --backend local")
     elif backend == "ray":
         try:
             import ray  # noqa: F401

@@ -57,8 +57,12 @@ class BackendOptions:
     """submitit's folder (pickles, logs per job id, the ledger of submitted runs); None gives
     ``<sweep root>/.submitit``."""
     cluster: str | None = None
-    """submitit cluster: None detects Slurm; "local" runs the same code path (arrays, requeue,
-    resubmission) with processes on this machine, for tests."""
+    """submitit cluster: None is Slurm, never anything else (submitit's own detection falls back
+    to its local executor where ``srun`` is missing, which ran sweeps on the login node); "local"
+    runs the same code path (arrays, requeue, resubmission) with processes on this machine, only
+    when named, for tests."""
+    submit_timeout_s: float = 120.0
+    """Slurm: seconds sbatch may take to accept a submission before the sweep gives up (exit 2)."""
     partition: str | None = None
     """Slurm partition (None: the cluster's default)."""
     account: str | None = None

@@ -6,6 +6,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -66,8 +67,11 @@ class _SlurmSweep:
 
         self.options, self.done = options, done
         self.folder = Path(options.slurm_folder or _sweep_root(jobs[0]) / ".submitit")
-        self.executor = submitit.AutoExecutor(folder=self.folder / "%j", cluster=options.cluster,
-                                              slurm_max_num_timeout=options.max_retries)
+        try:
+            self.executor = submitit.AutoExecutor(folder=self.folder / "%j", cluster=options.cluster or "slurm",
+                                                  slurm_max_num_timeout=options.max_retries)
+        except RuntimeError as e:  # no srun: submitit's SlurmExecutor refuses to start
+            raise BackendUnavailable(f"--backend slurm: {e}") from None
         self.ledger = _Ledger(self.folder / "submitted.json") if self.executor.cluster == "slurm" else None
         self.task = _SlurmTask(fn)
         self.active: dict[str, tuple[Job, object]] = {}
@@ -106,7 +110,7 @@ class _SlurmSweep:
             groups.setdefault(job.resources, []).append(job)
         for resources, group in groups.items():
             self.executor.update_parameters(**_slurm_parameters(resources, self.options))
-            submitted = self.executor.map_array(self.task, group)
+            submitted = _within(self.options.submit_timeout_s, lambda: self.executor.map_array(self.task, group))
             for job, sjob in zip(group, submitted):
                 self.active[job.key] = (job, sjob)
             if self.ledger is not None:
@@ -140,6 +144,48 @@ class _SlurmSweep:
         else:
             for _, sjob in self.active.values():
                 sjob.cancel(check=False)
+
+
+def _within(timeout_s: float, submit: Callable[[], list]) -> list:
+    """``submit()`` (sbatch, through submitit), or BackendUnavailable with sbatch's own message
+    when it fails or does not answer within ``timeout_s`` (its sbatch is then killed): one line,
+    exit 2, nothing run anywhere else."""
+    out: dict = {}
+
+    def call() -> None:
+        try:
+            out["jobs"] = submit()
+        except Exception as e:  # noqa: BLE001  (re-raised below as one line)
+            out["error"] = e
+
+    t = threading.Thread(target=call, name="replicate-sbatch", daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive():
+        _kill_children("sbatch")
+        raise BackendUnavailable(f"--backend slurm: sbatch did not accept the submission within {timeout_s:.0f} s "
+                                 "(is the Slurm controller reachable? try sinfo)")
+    if "error" in out:
+        raise BackendUnavailable(f"--backend slurm: submission failed: {_sbatch_message(out['error'])}")
+    return out["jobs"]
+
+
+def _sbatch_message(e: Exception) -> str:
+    """The line of sbatch's output that says what went wrong (submitit wraps it in several)."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    said = [line for line in lines if "error" in line.lower() and "sbatch" in line.lower()]
+    return (said or [line for line in lines if "rror" in line] or lines or [type(e).__name__])[-1][:300]
+
+
+def _kill_children(name: str) -> None:
+    try:
+        import psutil
+
+        for child in psutil.Process().children(recursive=True):
+            if child.name() == name:
+                child.kill()
+    except Exception:  # noqa: BLE001  (best effort: the sweep exits 2 either way)
+        pass
 
 
 def _outcome(job: Job, sjob) -> str | None:

@@ -193,6 +193,64 @@ def test_slurm_code_path_requeues_and_resubmits(tmp_path: Path, worker_path: Non
     assert ids["killed"][0] != ids["killed"][1]  # died without a status: resubmitted by run_jobs
 
 
+def _fake_slurm(bin_dir: Path, sbatch: str) -> None:
+    """An sbatch of the given body and an srun that does nothing, first on PATH."""
+    bin_dir.mkdir()
+    for name, body in (("sbatch", sbatch), ("srun", "exit 0")):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+
+
+def test_slurm_that_cannot_submit_is_refused_with_sbatchs_message_not_run_here(tmp_path, monkeypatch):
+    """Before issue 30: submitit's detection fell back to its local executor and trained the run
+    on this machine, ignoring partition and account. Now the submission's failure is one line."""
+    pytest.importorskip("submitit")
+    from harness.backends import BackendUnavailable
+
+    _fake_slurm(tmp_path / "bin", 'echo "sbatch: error: Batch job submission failed: Unable to contact slurm '
+                                  'controller (connect failure)" >&2; exit 1')
+    monkeypatch.setenv("PATH", f"{tmp_path / 'bin'}{os.pathsep}{os.environ['PATH']}")
+    jobs = _sweep(tmp_path, {"a": {"steps": 3}}, Resources(cpus=1, mem_gb=1, time_min=5))
+    with pytest.raises(BackendUnavailable) as e:
+        run_jobs(jobs, toy_run, "slurm", options=BackendOptions(slurm_folder=str(tmp_path / ".submitit")))
+    assert "Unable to contact slurm controller" in str(e.value) and "\n" not in str(e.value)
+    assert not Path(jobs[0].run_dir).exists()  # nothing ran anywhere
+
+
+def test_slurm_that_does_not_answer_is_refused_within_the_timeout(tmp_path, monkeypatch):
+    pytest.importorskip("submitit")
+    import psutil
+
+    from harness.backends import BackendUnavailable
+
+    _fake_slurm(tmp_path / "bin", "sleep 60")
+    monkeypatch.setenv("PATH", f"{tmp_path / 'bin'}{os.pathsep}{os.environ['PATH']}")
+    jobs = _sweep(tmp_path, {"a": {"steps": 3}}, Resources(cpus=1, mem_gb=1, time_min=5))
+    t0 = time.monotonic()
+    with pytest.raises(BackendUnavailable, match="sbatch did not accept the submission within 2 s"):
+        run_jobs(jobs, toy_run, "slurm", options=BackendOptions(slurm_folder=str(tmp_path / ".submitit"),
+                                                                submit_timeout_s=2))
+    assert time.monotonic() - t0 < 20
+    time.sleep(0.5)
+    assert not [c for c in psutil.Process().children(recursive=True) if c.name() == "sbatch" and c.is_running()
+                and c.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_slurm_without_srun_is_refused_before_any_run(tmp_path, monkeypatch):
+    """Where srun is missing submitit would pick its local executor; only cluster="local",
+    named, runs there."""
+    pytest.importorskip("submitit")
+    from harness.backends import BackendUnavailable, check_backend
+
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "bin" / "sbatch").write_text("#!/bin/sh\nexit 0\n")
+    (tmp_path / "bin" / "sbatch").chmod(0o755)
+    monkeypatch.setenv("PATH", str(tmp_path / "bin"))
+    with pytest.raises(BackendUnavailable, match="srun is not on PATH"):
+        check_backend("slurm", BackendOptions())
+    check_backend("slurm", BackendOptions(cluster="local"))
+
+
 @pytest.fixture(scope="module")
 def ray_cluster():
     ray = pytest.importorskip("ray")

@@ -583,6 +583,28 @@ def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
         holder.wait()
 
 
+def test_slurm_that_cannot_submit_exits_2_with_sbatchs_message_and_runs_nothing_here(tmp_path):
+    """Before: the plan, then nothing, while submitit's local executor trained the run on this
+    machine, ignoring --partition and --account (issue 30, item 3)."""
+    pytest.importorskip("submitit")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for name, body in (("sbatch", 'echo "sbatch: error: Batch job submission failed: Unable to contact slurm '
+                                  'controller (connect failure)" >&2; exit 1'), ("srun", "exit 0")):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    env = dict(ENV, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--budget", "1000",
+                        "--out", str(tmp_path / "runs"), "--quiet", "--backend", "slurm", "--partition", "gpu",
+                        "--account", "nosuch"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("replicate: error: --backend slurm: submission failed: ") and "Unable to contact" in last
+    assert p.stderr.count("replicate: error") == 1
+    assert not list((tmp_path / "runs").rglob("eval.csv")) and not list((tmp_path / "runs").rglob("done.json"))
+
+
 # ------------------------------------------------------------------ start-up, pool parent
 @pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
 def test_sigterm_or_ctrl_c_at_cli_start_up_exits_130_without_a_traceback(tmp_path):
@@ -644,8 +666,9 @@ def test_backend_slurm_without_slurm_refuses(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch
     code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--budget", "1000", "--out", str(tmp_path),
                       "--backend", "slurm", "--partition", "gpu", "--quiet"], capsys)
-    assert code == 2 and err.strip().splitlines()[-1] == ("replicate: error: --backend slurm: no Slurm here (sbatch "
-                                                          "is not on PATH); run on a login node, or use --backend local")
+    assert code == 2 and err.strip().splitlines()[-1] == ("replicate: error: --backend slurm: no Slurm here (sbatch and "
+                                                          "srun are not on PATH); run on a login node, or use --backend "
+                                                          "local")
     assert err.count("replicate: error") == 1 and "Traceback" not in err
     assert not list(tmp_path.glob("**/manifest.json"))
 
