@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 
@@ -64,6 +65,49 @@ print(json.dumps(out))
 """
 
 
+_ONE_FRAME = r"""
+import os, sys
+os.environ["MUJOCO_GL"] = sys.argv[1]; os.environ["PYOPENGL_PLATFORM"] = sys.argv[1]
+from envs.dmc import DMCConfig, DMCEnv
+env = DMCEnv(DMCConfig("cartpole_balance", action_repeat=1, frame_stack=1, image_size=48, shadows=False), seed=0)
+env.reset(seed=0)
+env.close()
+print("rendered")
+"""
+MUJOCO_BACKENDS = ("egl", "osmesa", "glfw")
+"""The values of MUJOCO_GL mujoco itself accepts."""
+ONE_FRAME_TIMEOUT_S = 60.0
+"""Seconds the chosen backend has to render one small frame (imports included) before the doctor
+refuses it: a backend that cannot render here fails or hangs, and must not keep the doctor."""
+
+
+def renders_one_frame(backend: str, timeout_s: float = ONE_FRAME_TIMEOUT_S) -> str | None:
+    """None when ``backend`` renders a 48 px frame in a subprocess within ``timeout_s``, else
+    why not, in a few words (its last line of stderr, a signal, or the timeout)."""
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        p = subprocess.run([sys.executable, "-c", _ONE_FRAME, backend], capture_output=True, text=True,
+                           timeout=timeout_s, env=env, cwd=str(provenance.REPO))
+    except subprocess.TimeoutExpired:
+        return f"no frame within {timeout_s:.0f} s"
+    if p.returncode == 0 and "rendered" in p.stdout:
+        return None
+    if p.returncode < 0:
+        return f"the renderer died with signal {signal.Signals(-p.returncode).name}"
+    return (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1][:200]
+
+
+def check_chosen(chosen: str | None) -> str | None:
+    """Why the MUJOCO_GL a run would use cannot render here, found out in seconds (before any
+    render-rate probe), or None."""
+    if not chosen:
+        return None
+    if chosen not in MUJOCO_BACKENDS:
+        return f"MUJOCO_GL={chosen} is not a backend mujoco knows ({', '.join(MUJOCO_BACKENDS)}); unset it or set one"
+    why = renders_one_frame(chosen)
+    return None if why is None else f"MUJOCO_GL={chosen} cannot render here ({why}); unset it or set another"
+
+
 def render_rates(backend: str) -> dict | str:
     env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
@@ -85,6 +129,10 @@ def main(argv: list[str]) -> int:
                        "and threads; package versions. JSON on stdout, one-line verdicts on stderr; exit 2\n"
                        "when no GL backend can render, or MUJOCO_GL names one that cannot.",
            examples=["replicate doctor", "MUJOCO_GL=osmesa replicate doctor"]).parse_args(argv)
+    refused = check_chosen(os.environ.get("MUJOCO_GL"))
+    if refused:
+        print(f"doctor: {refused}", file=sys.stderr)
+        return 2
     import torch
 
     report: dict = {"versions": provenance.versions(), "machine": provenance.machine(),

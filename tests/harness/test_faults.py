@@ -605,6 +605,21 @@ def test_slurm_that_cannot_submit_exits_2_with_sbatchs_message_and_runs_nothing_
     assert not list((tmp_path / "runs").rglob("eval.csv")) and not list((tmp_path / "runs").rglob("done.json"))
 
 
+@pytest.mark.parametrize("gl", ["bogus", "glfw"])
+def test_doctor_refuses_a_gl_backend_that_cannot_render_here_within_seconds(gl, tmp_path):
+    """Before: MUJOCO_GL=bogus replicate doctor did not finish within 150 s (issue 30, item 4)."""
+    if gl == "glfw" and os.environ.get("DISPLAY"):
+        pytest.skip("glfw can render where there is a display")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "replicate", "doctor"], cwd=ROOT, env=dict(ENV, MUJOCO_GL=gl),
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"doctor: MUJOCO_GL={gl} "), p.stderr
+    assert time.monotonic() - t0 < 90
+
+
 # ------------------------------------------------------------------ start-up, pool parent
 @pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
 def test_sigterm_or_ctrl_c_at_cli_start_up_exits_130_without_a_traceback(tmp_path):

@@ -54,6 +54,21 @@ def test_doctor_fails_when_mujoco_gl_names_a_backend_that_cannot_render(chosen, 
     monkeypatch.setenv("MUJOCO_GL", chosen)
     monkeypatch.setattr(doctor, "available_backends", lambda: ["egl", "osmesa"])
     monkeypatch.setattr(doctor, "render_rates", lambda b: {"48px_shadow_1024": 400.0} if b == "egl" else "error: no")
+    monkeypatch.setattr(doctor, "renders_one_frame", lambda b: None)  # the quick probe passes; the rates decide
     assert doctor.main([]) == code
     err = capsys.readouterr().err
-    assert ("names no backend that renders here (rendering: egl)" in err) == (code == 2)
+    if chosen == "bogus":  # refused before any probe
+        assert "MUJOCO_GL=bogus is not a backend mujoco knows (egl, osmesa, glfw)" in err
+    else:
+        assert ("names no backend that renders here (rendering: egl)" in err) == (code == 2)
+
+
+def test_doctor_refuses_a_backend_that_cannot_render_one_frame_before_measuring_rates(monkeypatch, capsys):
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    measured = []
+    monkeypatch.setattr(doctor, "render_rates", lambda b: measured.append(b) or {})
+    monkeypatch.setattr(doctor, "renders_one_frame", lambda b: "no frame within 60 s")
+    assert doctor.main([]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "doctor: MUJOCO_GL=glfw cannot render here (no frame within 60 s); unset it or set another"
+    assert not measured
