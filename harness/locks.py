@@ -172,6 +172,23 @@ def release(path: Path) -> None:
             pass  # a read-only or vanished disk: the lock is stale once this process is gone
 
 
+def clear_stale(directory: Path) -> bool:
+    """Remove ``directory/.lock`` when its holder is gone (a parent whose run died natively
+    releases the lock the run could not); True when one was removed."""
+    path = Path(directory) / LOCK_NAME
+    info = _read(path)
+    if info is None or not _readable(info) or not stale(path, info):
+        return False
+    breaker = path.with_name(path.name + ".break")
+    if not _create(breaker):
+        return False
+    try:
+        path.unlink(missing_ok=True)
+    finally:
+        breaker.unlink(missing_ok=True)
+    return True
+
+
 @contextmanager
 def held(directory: Path):
     path = acquire(directory)

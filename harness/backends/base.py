@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -110,6 +114,37 @@ def done_status(run_dir: str) -> str | None:
         return status if isinstance(status, str) else None
     except (OSError, ValueError, AttributeError):
         return None
+
+
+NATIVE_CRASHES = frozenset({signal.SIGABRT, signal.SIGSEGV, signal.SIGBUS, signal.SIGILL, signal.SIGFPE})
+"""Signals of a process that crashed in native code (abort, segfault): running it again gives the
+same crash, so a backend records it as failed at once instead of retrying."""
+
+
+def exit_text(exitcode: int | None) -> str:
+    """``signal SIGABRT`` for a process killed by a signal, ``exit 3`` otherwise."""
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"signal {-exitcode}"
+    return f"exit {exitcode}"
+
+
+def record_death(job: Job, reason: str) -> None:
+    """The parent's record of a run whose process died without a status: done.json ``failed``
+    with ``reason`` (the run's own could not be written), and the run's lock, whose holder is
+    gone, released. A run that finished ok, or never made its directory, is left alone."""
+    from harness import locks, records
+
+    run_dir = Path(job.run_dir)
+    if not run_dir.is_dir() or done_status(job.run_dir) == "ok":
+        return
+    try:
+        records.write_json_atomic(run_dir / "done.json", {"status": "failed", "reason": reason, "env_steps": 0})
+    except OSError as e:
+        log.error("run %s: done.json could not be written (%s)", job.key, e.strerror)
+    locks.clear_stale(run_dir)
 
 
 def limit_threads(n: int) -> None:

@@ -18,7 +18,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from harness.backends.base import BackendOptions, Job, cores, limit_threads
+from harness.backends.base import (NATIVE_CRASHES, BackendOptions, Job, cores, exit_text, limit_threads,
+                                   record_death)
 
 log = logging.getLogger(__name__)
 
@@ -151,11 +152,20 @@ class _Pool:
         return worker.job, status, worker.process.exitcode
 
     def died(self, job: Job, exitcode: int | None) -> None:
-        """A worker that sent no status is restarted (it resumes) up to max_retries times."""
+        """A worker that sent no status is restarted (it resumes) up to max_retries times; one
+        that crashed natively (SIGABRT, SIGSEGV, ...) would crash again and is not. A run given up
+        is recorded failed, with how its worker died, in its done.json, and its lock released."""
         self.deaths[job.key] = self.deaths.get(job.key, 0) + 1
-        if self.deaths[job.key] > self.options.max_retries:
-            log.error("run %s: worker died %d times (exit %s); giving up", job.key,
-                      self.deaths[job.key], exitcode)
+        how = exit_text(exitcode)
+        if exitcode is not None and exitcode < 0 and -exitcode in NATIVE_CRASHES:
+            reason = f"its process crashed natively ({how}); see the run's output above"
+            log.error("run %s: %s", job.key, reason)
+            record_death(job, reason)
+            self.done(job, "failed")
+        elif self.deaths[job.key] > self.options.max_retries:
+            log.error("run %s: worker died %d times (%s); giving up", job.key,
+                      self.deaths[job.key], how)
+            record_death(job, f"its process died {self.deaths[job.key]} times (last: {how})")
             self.done(job, "failed")
         else:
             log.warning("run %s: worker died (exit %s); restarting it (%d/%d), it resumes "

@@ -24,7 +24,7 @@ def toy_run(job: Job) -> str:
     """A resumable run in miniature: counts to payload["steps"], replacing checkpoint.pt every
     step and writing done.json last. Faults fired once (a marker file remembers): kill_at (SIGKILL
     to itself), preempt_at (SIGUSR2, what Slurm sends); raise_at (a bug) raises at every step from
-    there on."""
+    there on; abort_at takes the run's lock and aborts (SIGABRT) every time it gets there."""
     p = job.payload
     run = Path(job.run_dir)
     run.mkdir(parents=True, exist_ok=True)
@@ -40,6 +40,11 @@ def toy_run(job: Job) -> str:
         _write_atomic(ckpt, {"count": count})
         if count >= p.get("raise_at", count + 1):
             raise RuntimeError("toy bug")
+        if count == p.get("abort_at"):  # a native crash, every time (as a GL stack's abort)
+            from harness import locks
+
+            locks.acquire(run)
+            os.abort()
         for fault, sig in (("kill_at", signal.SIGKILL), ("preempt_at", signal.SIGUSR2)):
             if p.get(fault) == count and not (run / fault).exists():
                 (run / fault).write_text(str(os.getpid()))
@@ -191,6 +196,19 @@ def test_slurm_code_path_requeues_and_resubmits(tmp_path: Path, worker_path: Non
            for name, job in zip(specs, jobs)}
     assert ids["preempted"][0] == ids["preempted"][1]  # requeued by submitit under the same job
     assert ids["killed"][0] != ids["killed"][1]  # died without a status: resubmitted by run_jobs
+
+
+def test_a_native_crash_in_the_pool_is_recorded_failed_with_its_signal_and_its_lock_released(tmp_path: Path) -> None:
+    """Before issue 30: retried, then 'failed' to the sweep with no done.json (the report read the
+    run as unfinished) and its .lock left behind."""
+    jobs = _sweep(tmp_path, {"crash": {"steps": 5, "abort_at": 2}, "fine": {"steps": 3}})
+    results = run_jobs(jobs, toy_run, "local", workers=2, options=BackendOptions(max_retries=3))
+    assert _by_name(results) == {"crash": "failed", "fine": "ok"}
+    crash = Path(jobs[0].run_dir)
+    done = json.loads((crash / "done.json").read_text())
+    assert done["status"] == "failed" and "crashed natively (signal SIGABRT)" in done["reason"]
+    assert not (crash / ".lock").exists()
+    assert _starts(jobs[0]) == ["start 0"]  # not retried: it would crash again
 
 
 def _fake_slurm(bin_dir: Path, sbatch: str) -> None:
