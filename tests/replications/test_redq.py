@@ -92,9 +92,10 @@ def test_unknown_arm_or_task_is_one_line_exit_2(argv, words, capsys):
 
 @pytest.mark.parametrize("delta, words", [
     ("num_critics = 2, num_min = 3", "num_critics (N=2) must be >= num_min (M=3)"),
-    ("num_min = 0", "num_min (M) must be >= 1"),
-    ("utd = 0", "utd (G) must be >= 1"),
-    ("dropout = 1.0", "dropout must lie in [0, 1)"),
+    ("num_min = 0", "SACConfig.num_min: 0 is outside the allowed range [1, 1000]"),  # its declared range
+    ("utd = 0", "SACConfig.utd: 0 is outside the allowed range [1, 10000]"),
+    ("dropout = 1.0", "SACConfig.dropout: 1.0 is outside the allowed range [0, 0.999]"),
+    ("num_min = 1.5, num_critics = 1", "num_critics (N=1) must be >= num_min (M=1.5)"),
 ])
 def test_invalid_learner_in_a_protocol_arm_is_one_line_exit_2(delta, words, tmp_path, monkeypatch, capsys):
     path = tmp_path / "redq.toml"
