@@ -20,9 +20,12 @@ def config_from(cls, table: dict, **extra):
         raise ValueError(f"unknown {cls.__name__} setting(s): {', '.join(sorted(unknown))}")
     check_types(cls, table)
     hints = _hints(cls)
-    for key, value in table.items():  # a TOML list for a tuple field (log_std_bounds, augmentations)
+    for key, value in table.items():
         if _tuple_args(hints.get(key)) is not None and isinstance(value, list):
-            d[key] = tuple(value)
+            d[key] = tuple(value)  # a TOML list for a tuple field (log_std_bounds, augmentations)
+        allowed = _plain(hints.get(key)) or ()
+        if isinstance(value, float) and int in allowed and float not in allowed:
+            d[key] = int(value)  # 1e3 or 256.0 for a whole-number field: the number it names
     return cls(**d)
 
 

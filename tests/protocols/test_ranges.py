@@ -74,6 +74,12 @@ def test_out_of_range_config_values_are_refused(cls, table, needle):
     assert needle in str(e.value)
 
 
+def test_a_whole_float_for_a_whole_number_field_becomes_that_int():
+    """agent.hidden=256.0 (or 2.56e2) is 256, not a float that nn.Linear refuses at build time."""
+    cfg = config_from(SACConfig, {"hidden": 256.0, "batch_size": 6.4e1})
+    assert cfg.hidden == 256 and type(cfg.hidden) is int and type(cfg.batch_size) is int
+
+
 def test_lidar_trainer_config_checks_its_ranges_on_load():
     with pytest.raises(ValueError, match="LidarTrainerConfig.memory: 0 is outside"):
         LidarTrainerConfig.from_dict({"memory": 0})
