@@ -24,6 +24,7 @@ import numpy as np
 import protocols
 from reports import calibration as K
 from reports import checks as C
+from reports import history
 from reports import stats
 from reports import suite as S
 
@@ -183,9 +184,9 @@ def run(papers, quick: bool = False, progress=None) -> dict:
              "false not replicated", at[C.NOT_REPLICATED], "<= 0.05")
     for tasks, n in ((4, 2), (4, 5), (8, 2)):
         _row(rows, "regression: Welch + Holm over the paper's rows (now)", f"{tasks} rows, no true change", n,
-             "false regression a night", K.false_regression_rate(tasks, n, check_reps, rng), "<= 0.05")
+             "false regression a night", history.false_regression_rate(tasks, n, check_reps, rng), "<= 0.05")
         _row(rows, "regression: Welch per row, no correction", f"{tasks} rows, no true change", n,
-             "false regression a night", K.false_regression_rate(tasks, n, check_reps, rng, holm=False), "<= 0.05")
+             "false regression a night", history.false_regression_rate(tasks, n, check_reps, rng, holm=False), "<= 0.05")
         _row(rows, "regression: bootstrap intervals apart (before)", f"{tasks} rows, no true change", n,
              "false regression a night", _old_regression(rng, tasks, n, check_reps // 4), "<= 0.05")
     tier_power = _tier_power(papers, progress)

@@ -9,8 +9,8 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, no_duplicates, parse_seeds,
-                             resolve_device)
+from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, check_workers, no_duplicates,
+                             parse_seeds, resolve_device)
 from replications import NAMES
 
 # Light imports only above: ``replicate PAPER --help`` and bad arguments answer before torch is
@@ -78,8 +78,7 @@ def cmd_paper(paper: str, argv: list[str]) -> int:
     no_duplicates("--arms", a.arms)
     no_duplicates("--tasks", a.tasks)
     check_out(a.out)
-    if a.workers is not None and a.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    check_workers(a.workers)
     out = Path(a.out)
     tier_dir = out / paper / a.tier
     new_dirs = [d for d in (out, out / paper, tier_dir) if not d.exists()]
@@ -174,11 +173,11 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
-    try:
+    try:  # a backend that is not there, or refuses the submission, is bad input: exit 2, one line
         check_backend(a.backend, options)
+        return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except BackendUnavailable as e:
         raise UsageError(str(e)) from None
-    return _sweep(paper, argv, a, runs, tier_dir, workers, options)
 
 
 def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from agents.replay import ReplayConfig, replay_bytes
-from agents.sac import SACAgent, SACConfig
+from agents.sac import SACAgent, SACConfig, network_bytes
 from envs.mujoco import make_mujoco
 from harness.configs import config_from
 from envs import probe
@@ -39,8 +39,6 @@ def agent_config(spec: RunSpec) -> SACConfig:
     """The arm's SACConfig, validated: N < M, M < 1, G < 1 or dropout outside [0, 1) raise here,
     so ``--dry-run`` and the sweep's plan refuse them before any run starts."""
     agent = {**spec.settings["agent"], "discount": RunSettings.of(spec.settings).discount}
-    if "log_std_bounds" in agent:
-        agent["log_std_bounds"] = tuple(agent["log_std_bounds"])
     return config_from(SACConfig, agent, device=spec.device).validate()
 
 
@@ -81,7 +79,8 @@ def plan_figures(spec: RunSpec) -> dict:
     obs_dim, action_dim, _ = _probe(spec)
     seed = RunSettings.of(spec.settings).seed_frames
     updates = max(0, spec.budget - seed) * cfg.utd
-    return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim))}
+    return {"updates": updates, "replay_bytes": replay_bytes(replay_config(spec, obs_dim, action_dim)),
+            "network_bytes": network_bytes(cfg, obs_dim, action_dim)}
 
 
 # Learning disabled for replicate.lr0_control: with lr 0 no gradient step changes a network, so

@@ -7,7 +7,8 @@ on seeds drawn from a stated model, with a fixed random seed, so the figures are
 - false replicated: a true value a quarter band outside the band, called replicated (goal <= 5%);
 - false not replicated: a true value at the paper's, called not replicated (goal <= 5%);
 - false ordering: no true difference, "A beats B" called (goal <= 5%);
-- false regression: no true change, a paper's night flags a regression (goal <= 5% a night);
+- false regression: no true change, a paper's night flags a regression (goal <= 5% a night;
+  reports.history.false_regression_rate);
 - power: a method at the paper's value, called replicated, per protocol tier (goal >= 80%).
 
 ``replicate bench verdicts`` prints them; the README carries the table.
@@ -169,28 +170,6 @@ def steps_rates(truth_median: float, n: int, reps: int, rng: np.random.Generator
         c = x > budget
         out[C.steps_to_threshold_check(np.where(c, budget, x), c, 0.0, band, budget).verdict] += 1
     return {k: v / reps for k, v in out.items()}
-
-
-def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generator, holm: bool = True) -> float:
-    """No true change: how often one night of a paper (``tasks`` rows, n seeds each side) flags a
-    regression, through history.compare (Welch + Holm), or per row at 5% without Holm."""
-    from reports import history  # history reads reports, which read this module
-
-    flagged = 0
-    for _ in range(reps):
-        new, old = [], {}
-        for t in range(tasks):
-            row = {"tier": "nightly", "arm": "a", "task": f"t{t}", "metric": "return@1", "budget": 1,
-                   "protocol_sha256": "p", "checks": "c", "diverged_seeds": [], "failed_seeds": [],
-                   "seeds": n, "value": 0.0, "ci_lo": 0.0, "ci_hi": 0.0}
-            new.append({**row, "values": list(rng.normal(0, 1, n))})
-            old[("nightly", "a", f"t{t}")] = {**row, "values": list(rng.normal(0, 1, n))}
-        if holm:
-            flagged += any(r["change"] == "regression" for r in history.compare(new, old))
-        else:
-            flagged += any(I.welch_test_less(r["values"], old[(r["tier"], r["arm"], r["task"])]["values"]) <= 0.05
-                           for r in new)
-    return flagged / reps
 
 
 # ----------------------------------------------------------------------------- power per tier

@@ -20,6 +20,8 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from harness import records
 from reports import inference as I
 from reports import report as rep
@@ -227,6 +229,21 @@ def print_comparison(title: str, rows: list[dict], file=None) -> bool:
     return any(r["change"] == "regression" for r in rows)
 
 
+def against_problem(root: Path, other: Path) -> str | None:
+    """Why ``--against OTHER`` cannot be compared with ROOT (missing, no sweep below it, no
+    paper/tier in common), or None: a nightly whose baseline has a typo must not pass."""
+    if not other.is_dir():
+        return f"--against {other}: no such directory"
+    theirs = {(d.parent.name, d.name) for d in rep.sweep_dirs(other)}
+    if not theirs:
+        return f"--against {other}: no runs found (expected PAPER/TIER/ARM/TASK/seed_S/manifest.json below it)"
+    mine = {(d.parent.name, d.name) for d in rep.sweep_dirs(root)}
+    if not mine & theirs:
+        return (f"--against {other}: no paper/tier in common with {root} (it has "
+                f"{', '.join(sorted(f'{p}/{t}' for p, t in theirs))})")
+    return None
+
+
 def compare_dirs(root: Path, other: Path) -> int:
     """``replicate report ROOT --against OTHER``: every paper/tier in both, like with like."""
     mine = {(d.parent.name, d.name): d for d in rep.sweep_dirs(root)}
@@ -243,3 +260,23 @@ def compare_dirs(root: Path, other: Path) -> int:
             old.update(keyed(tier, task_summaries(theirs[(paper, tier)])))
         regressed |= print_comparison(f"{paper} against {other}", compare(new, old))
     return 1 if regressed else 0
+
+
+def false_regression_rate(tasks: int, n: int, reps: int, rng: np.random.Generator, holm: bool = True) -> float:
+    """No true change: how often one night of a paper (``tasks`` rows, n seeds each side) flags a
+    regression, through history.compare (Welch + Holm), or per row at 5% without Holm."""
+    flagged = 0
+    for _ in range(reps):
+        new, old = [], {}
+        for t in range(tasks):
+            row = {"tier": "nightly", "arm": "a", "task": f"t{t}", "metric": "return@1", "budget": 1,
+                   "protocol_sha256": "p", "checks": "c", "diverged_seeds": [], "failed_seeds": [],
+                   "seeds": n, "value": 0.0, "ci_lo": 0.0, "ci_hi": 0.0}
+            new.append({**row, "values": list(rng.normal(0, 1, n))})
+            old[("nightly", "a", f"t{t}")] = {**row, "values": list(rng.normal(0, 1, n))}
+        if holm:
+            flagged += any(r["change"] == "regression" for r in compare(new, old))
+        else:
+            flagged += any(I.welch_test_less(r["values"], old[(r["tier"], r["arm"], r["task"])]["values"]) <= 0.05
+                           for r in new)
+    return flagged / reps

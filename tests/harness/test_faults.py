@@ -365,6 +365,35 @@ def test_a_damaged_checkpoint_is_moved_aside(bad, interrupted_run, straight):
         assert (aside / "checkpoint.pt").read_bytes() == bad
 
 
+@pytest.mark.parametrize("loss", ["eval.csv and done.json deleted", "eval.csv cut short", "interrupted, eval.csv cut"])
+def test_records_that_disagree_with_the_checkpoint_are_moved_aside_and_the_run_starts_over(loss, tmp_path, straight):
+    """A finished run whose eval.csv lost rows, checkpoint kept, used to resume and end ok with 2
+    of its 8 rows; now it says so in one line, keeps what it has aside and ends with every row
+    (issue 30, item 5)."""
+    run = tmp_path / "run"
+    if loss.startswith("interrupted"):
+        assert run_toy(run, faults={"signal_at_step": 45}).returncode == 130
+    else:
+        assert run_toy(run).returncode == 0
+    lines = (run / "eval.csv").read_text().splitlines(keepends=True)
+    if loss == "eval.csv and done.json deleted":
+        (run / "eval.csv").unlink()
+        (run / "done.json").unlink()
+    else:
+        (run / "eval.csv").write_text("".join(lines[:1] + lines[1:3]))  # the header and 2 rows
+        (run / "done.json").unlink(missing_ok=True)
+    p = run_toy(run)
+    assert p.returncode == 0, p.stderr
+    no_traceback(p)
+    said = [line for line in p.stderr.splitlines() if "evaluation rows the checkpoint knew" in line]
+    assert len(said) == 1 and "moved it and the run's CSVs to aside-" in said[0], p.stderr
+    assert rows(run) == straight and json.loads((run / "done.json").read_text())["status"] == "ok"
+    (aside,) = [d for d in run.iterdir() if d.name.startswith("aside-")]
+    assert (aside / "checkpoint.pt").exists()
+    if loss != "eval.csv and done.json deleted":
+        assert (aside / "eval.csv").read_text() == "".join(lines[:1] + lines[1:3])
+
+
 def test_a_checkpoint_copied_from_another_seed_is_refused(tmp_path):
     other, run = tmp_path / "seed_1", tmp_path / "seed_0"
     assert run_toy(other, seed=1, faults={"signal_at_step": 21}).returncode == 130
@@ -477,6 +506,65 @@ def test_a_lock_whose_heartbeat_stopped_is_stale_even_from_another_host(tmp_path
     assert not path.exists()
 
 
+def test_a_live_holder_on_this_host_keeps_its_lock_however_old_its_heartbeat(tmp_path):
+    """A sweep suspended past STALE_S (Ctrl-Z, a Slurm suspend) is alive: its lock is not taken
+    (issue 30, item 6); before, the heartbeat's age alone made it stale on any host."""
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = _holder(run)
+    try:
+        holder.send_signal(signal.SIGSTOP)  # no heartbeat while suspended
+        old = time.time() - locks.STALE_S - 600
+        os.utime(run / ".lock", (old, old))
+        p = run_toy(run)
+        assert p.returncode == 2, p.stderr
+        assert f"in use by pid {holder.pid} on {socket.gethostname()} since " in p.stderr
+        assert not (run / "eval.csv").exists()
+    finally:
+        holder.send_signal(signal.SIGCONT)
+        holder.kill()
+        holder.wait()
+
+
+def test_a_lock_whose_pid_now_names_another_process_is_stale(tmp_path):
+    """The pid is alive but started after the lock's holder did: a reused pid, so the lock is taken."""
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / ".lock").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "started": "then",
+                                         "pid_started": locks._start_time(os.getpid()) - 3600}))
+    path = locks.acquire(d)
+    info = json.loads(path.read_text())
+    assert info["pid"] == os.getpid() and abs(info["pid_started"] - locks._start_time(os.getpid())) < 1
+    locks.release(path)
+
+
+@pytest.mark.parametrize("text", ["garbage", "", "[1, 2]", '{"pid": null, "host": null}'])
+def test_an_unreadable_lock_file_says_so_in_one_line(tmp_path, text):
+    """Before: 'in use by pid None on None since None'."""
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / ".lock").write_text(text)
+    old = time.time() - 5
+    os.utime(d / ".lock", (old, old))
+    with pytest.raises(locks.Locked) as e:
+        locks.acquire(d)
+    msg = str(e.value)
+    assert "unreadable lock file" in msg and str(d / ".lock") in msg and "None" not in msg and "\n" not in msg
+    old = time.time() - locks.STALE_S - 1  # untouched for longer than a heartbeat: nobody holds it
+    os.utime(d / ".lock", (old, old))
+    locks.release(locks.acquire(d))
+
+
+def test_an_unreadable_lock_refuses_the_real_run_with_one_line(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").write_text("garbage")
+    old = time.time() - 5
+    os.utime(run / ".lock", (old, old))
+    p = run_toy(run)
+    assert p.returncode == 2 and "unreadable lock file" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
 def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
     tier = tmp_path / "redq" / "ci"
     tier.mkdir(parents=True)
@@ -493,6 +581,43 @@ def test_two_sweeps_on_one_out_the_second_is_refused(tmp_path):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_slurm_that_cannot_submit_exits_2_with_sbatchs_message_and_runs_nothing_here(tmp_path):
+    """Before: the plan, then nothing, while submitit's local executor trained the run on this
+    machine, ignoring --partition and --account (issue 30, item 3)."""
+    pytest.importorskip("submitit")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for name, body in (("sbatch", 'echo "sbatch: error: Batch job submission failed: Unable to contact slurm '
+                                  'controller (connect failure)" >&2; exit 1'), ("srun", "exit 0")):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    env = dict(ENV, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--budget", "1000",
+                        "--out", str(tmp_path / "runs"), "--quiet", "--backend", "slurm", "--partition", "gpu",
+                        "--account", "nosuch"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("replicate: error: --backend slurm: submission failed: ") and "Unable to contact" in last
+    assert p.stderr.count("replicate: error") == 1
+    assert not list((tmp_path / "runs").rglob("eval.csv")) and not list((tmp_path / "runs").rglob("done.json"))
+
+
+@pytest.mark.parametrize("gl", ["bogus", "glfw"])
+def test_doctor_refuses_a_gl_backend_that_cannot_render_here_within_seconds(gl, tmp_path):
+    """Before: MUJOCO_GL=bogus replicate doctor did not finish within 150 s (issue 30, item 4)."""
+    if gl == "glfw" and os.environ.get("DISPLAY"):
+        pytest.skip("glfw can render where there is a display")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "replicate", "doctor"], cwd=ROOT, env=dict(ENV, MUJOCO_GL=gl),
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"doctor: MUJOCO_GL={gl} "), p.stderr
+    assert time.monotonic() - t0 < 90
 
 
 # ------------------------------------------------------------------ start-up, pool parent
@@ -556,8 +681,9 @@ def test_backend_slurm_without_slurm_refuses(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch
     code, err = _cli(["redq", "--tier", "ci", "--seeds", "0", "--budget", "1000", "--out", str(tmp_path),
                       "--backend", "slurm", "--partition", "gpu", "--quiet"], capsys)
-    assert code == 2 and err.strip().splitlines()[-1] == ("replicate: error: --backend slurm: no Slurm here (sbatch "
-                                                          "is not on PATH); run on a login node, or use --backend local")
+    assert code == 2 and err.strip().splitlines()[-1] == ("replicate: error: --backend slurm: no Slurm here (sbatch and "
+                                                          "srun are not on PATH); run on a login node, or use --backend "
+                                                          "local")
     assert err.count("replicate: error") == 1 and "Traceback" not in err
     assert not list(tmp_path.glob("**/manifest.json"))
 

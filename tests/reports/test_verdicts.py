@@ -238,11 +238,11 @@ def test_the_stated_detectable_drop_is_flagged_80_percent_of_the_time(rows):
 
 
 def test_the_false_regression_rate_runs_the_real_comparison():
-    """reports.calibration.false_regression_rate (the bench's figure) on a few nights: Holm keeps
+    """reports.history.false_regression_rate (the bench's figure) on a few nights: Holm keeps
     any false alarm rare, one test per row at 5% raises it."""
     from reports import calibration as K
 
     rng = np.random.default_rng(3)
-    holm = K.false_regression_rate(8, 3, 150, rng)
-    per_row = K.false_regression_rate(8, 3, 150, rng, holm=False)
+    holm = history.false_regression_rate(8, 3, 150, rng)
+    per_row = history.false_regression_rate(8, 3, 150, rng, holm=False)
     assert holm <= 0.08 and per_row > holm
