@@ -87,6 +87,10 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
     most = SEED_AGENT_STEPS * int(spec.settings["env"].get("action_repeat", 1))
     seed = min(int(run.get("seed_frames", 0) or 0), most) or most
     run.update(seed_frames=seed, random_steps=min(int(run.get("random_steps", 0) or 0), seed))
+    # The shortened seed phase ends inside the first episode, where a replay drawing only from
+    # ended episodes (DrQ-v2's, run.replay_open_episode = false) has nothing yet; a batch from
+    # the open episode costs the same to draw and learn from.
+    run["replay_open_episode"] = True
     with tempfile.TemporaryDirectory(prefix="replicate-estimate-") as tmp, _threads(threads):
         small = replace(spec, budget=seed + 20_000, settings={**spec.settings, "run": run}, run_dir=tmp)
         trainer = build_trainer(small)
