@@ -50,8 +50,11 @@ def _spec(paper, delta: dict, seed_steps: int):
     tier = proto.tiers["ci"]
     s = proto.resolve("ci", arm, task)
     ar = int(s.as_dict()["env"].get("action_repeat", 8))
-    # A short seed phase: enough transitions for a batch, not the tier's full random phase.
-    s = s.merged(delta).merged({"run": {"seed_frames": seed_steps * ar, "random_steps": seed_steps}})
+    # A short seed phase: enough transitions for a batch, not the tier's full random phase. It ends
+    # inside the first episode, so the replay draws from the open episode (DrQ-v2's official one
+    # draws only from ended episodes and would have nothing yet; a batch costs the same).
+    s = s.merged(delta).merged({"run": {"seed_frames": seed_steps * ar, "random_steps": seed_steps,
+                                        "replay_open_episode": True}})
     return RunSpec(paper.name, "ci", arm, task, 0, tier.budget, s.as_dict(), "", "", "/tmp/unused", "cpu"), tier
 
 

@@ -119,7 +119,9 @@ def loop_frames_per_hour(paper, device: str, agent_steps: int = 200) -> dict:
     proto = paper.protocol()
     seed_steps = 100
     s = proto.resolve("paper", "drqv2", "cartpole_balance").merged(
-        {"run": {"seed_frames": 2 * seed_steps}, "agent": {"num_expl_steps": 0},
+        # the seed phase ends inside the first episode: draw from it (the official DrQ-v2 replay
+        # draws from ended episodes only and would have nothing yet; a batch costs the same)
+        {"run": {"seed_frames": 2 * seed_steps, "replay_open_episode": True}, "agent": {"num_expl_steps": 0},
          "env": {"shadow_size": 1024}}).as_dict()
     spec = RunSpec("drqv2", "paper", "drqv2", "cartpole_balance", 0, 100_000, s, "", "", "/tmp/unused", device)
     trainer = paper.build_trainer(spec)
