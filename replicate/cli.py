@@ -16,6 +16,7 @@ from replications import NAMES
 # answer before torch, mujoco, scipy or rerun is imported (tests/replicate/test_fast_cli.py). Each
 # command imports what it runs, after its arguments are parsed.
 
+
 def cmd_report(argv: list[str]) -> int:
     p = Parser(prog="replicate report",
                description="Write report.md, report.json and report.rrd for every sweep (PAPER/TIER) under DIR:\n"
