@@ -173,11 +173,11 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
-    try:
+    try:  # a backend found unusable at the start (Ray cluster unreachable) is bad input too
         check_backend(a.backend, options)
+        return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except BackendUnavailable as e:
         raise UsageError(str(e)) from None
-    return _sweep(paper, argv, a, runs, tier_dir, workers, options)
 
 
 def _sweep(paper: str, argv: list[str], a, runs, tier_dir: Path, workers: int, options) -> int:
