@@ -173,7 +173,7 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
-    try:  # a backend that is not there, or refuses the submission, is bad input: exit 2, one line
+    try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except BackendUnavailable as e:
