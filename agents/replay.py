@@ -46,7 +46,7 @@ class ReplayConfig:
     """True stores uint8 frames; False float32 state vectors."""
     short_tails: bool = False
     """Also draw the last n - 1 transitions of each episode as starts, their n-step returns cut
-    at the episode's end (this module before issue #14; about (n - 1) / T of the draws, 0.4% at
+    at the episode's end (this module's earlier sampling; about (n - 1) / T of the draws, 0.4% at
     n = 3 on a 500-step DMC episode). False [the official DrQ-v2 buffer]: only starts with n
     transitions left in the episode. Note that with n > 1 and False, a transition within n - 1
     steps of a *termination* is never drawn either, as in the official buffer (DMC episodes

@@ -17,8 +17,8 @@ The target critics run in training mode, so DroQ's dropout also applies inside t
 Hiraoka et al.'s REDQ-codebase implementation.
 
 The defaults are the official code's (watchernyu/REDQ ``redq/algos/{core,redq_sac}.py`` and DroQ's
-``OriginalREDQCodebase``, the same functions), each with the behaviour this module had before
-issue #14 kept as a named option:
+``OriginalREDQCodebase``, the same functions), each with the behaviour this module had before it
+followed them kept as a named option:
 
 * the critics see actions in the task's units, ``act_limit * tanh(u)`` (``critic_actions``);
 * the actor and temperature losses of an agent step use the critics as they were before the
@@ -90,13 +90,13 @@ class SACConfig:
     actor's gradient taken, through the critics as they are *before* the gradient step of the
     critic update they share a batch with (REDQ's ``train`` loop builds the policy loss before
     ``q_optimizer.step()``; DroQ's fork also backpropagates it there). "after_critic_step": after
-    that step and its Polyak update (this module before issue #14)."""
+    that step and its Polyak update (this module's earlier order)."""
     critic_actions: str = "env"
     """"env" [official]: the critics see actions in the task's units, low + (a + 1)(high - low)/2
     for the policy's a in [-1, 1]^A, i.e. ``act_limit * tanh(u)`` on the symmetric MuJoCo tasks
     (REDQ's ``TanhGaussianPolicy`` returns ``action * action_limit``, and that is what the buffer
     stores and the critics eat). The bounds come from the env (``SACAgent(action_bounds=...)``);
-    without them this is "unit". "unit": the [-1, 1] action (before issue #14). The two differ
+    without them this is "unit". "unit": the [-1, 1] action (this module's earlier input). The two differ
     only off the +-1 tasks (InvertedPendulum +-3, Pendulum +-2, Humanoid +-0.4)."""
     tanh_log_prob: str = "epsilon"
     """The tanh change of variables in log pi: "epsilon" [official] subtracts
@@ -107,12 +107,12 @@ class SACConfig:
     """Weights of actor and critics: "xavier" [official ``weights_init_``]: Xavier-uniform (gain
     1) weights and zero biases; the actor's one mean/log-std head is drawn as the official two
     layers (fan_out = A each). "torch": ``nn.Linear``'s default (Kaiming-uniform, a = sqrt(5)),
-    before issue #14. LayerNorm gains start at 1 and biases at 0 either way."""
+    this module's earlier init. LayerNorm gains start at 1 and biases at 0 either way."""
     q_bias_dropout: bool = True
     """Dropout on when ``q_estimate`` evaluates the critics for the normalized Q bias, as DroQ's
     ``get_ave_q_prediction_for_bias_evaluation`` leaves its critics in training mode [official];
     the masks come from a stream of their own, so the diagnostic never shifts training. False:
-    dropout off (before issue #14). No effect without dropout."""
+    dropout off (this module's earlier choice). No effect without dropout."""
     dropout: float = ranged(0.0, 0, 0.999)
     """Dropout rate in every critic hidden layer, independent masks per member (DroQ)."""
     layer_norm: bool = False

@@ -6,7 +6,7 @@ passes ``replications.PAPERS``, so benchmarks never import the replications them
 Every ``run`` also takes ``quick`` (fewer rounds and repeats: figures in minutes, noisier) and
 ``progress``, a :class:`Progress` it hands each figure to as soon as it is measured: one line on
 stderr per variant (or per round of one), and kept, so that a Ctrl-C still returns what was
-measured (``run_benchmark`` raises :class:`Interrupted` carrying it; issue 28, item 6).
+measured (``run_benchmark`` raises :class:`Interrupted` carrying it).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Each command runs in a fresh interpreter (``python -m replicate ...``), as a user's shell starts
 it, a few times; the figures are wall seconds (min and median), the machine's load average
-beside them, and which heavy modules the command imported (none is the point: issue 28 asks for
+beside them, and which heavy modules the command imported (none is the point: the goal is
 under 1 s, which importing torch alone exceeds on this project's 2-core machines).
 """
 

@@ -2,8 +2,8 @@
 
 A per-commit gate (a full ci tier's required at-least check, or a smoke-mode paper's synthetic
 pixel gate) must pass a correct implementation at least 99% of the time and an untrained one at
-most 1%, on every numerical stream it was measured on and on their pool (issue 32: a gate with
-88% power failed a correct commit on an AVX2 machine). Each gate's protocol lists its measured
+most 1%, on every numerical stream it was measured on and on their pool (a gate with 88%
+power fails a correct commit about one run in eight). Each gate's protocol lists its measured
 seeds per stream (``[[checks.calibration]]``, ``[[synthetic_gate.calibration]]``); this prints,
 for each, its power and false pass at the seeds CI runs (exact: noncentral t on a normal with the
 stream's mean and sd, reports.calibration), and the fewest seeds that reach the goal.

@@ -7,7 +7,7 @@ rendering and caches warm up there) and then a few gradient updates (after one
 to warm up) (the seconds per update, beyond
 the env steps taken meanwhile), with the thread count a run of this sweep will have. Each figure
 is a median over several samples (a sample per step or update), kept with its spread, the 1-min
-load average and the date (issue 28: one noisy sample read "13 s an update" where the benchmark
+load average and the date (one sample can be far off: one read "13 s an update" where the benchmark
 measured 0.6-2 s). Measurements are cached per machine, device, package versions, threads and
 resolved settings (``$REPLICATE_CACHE``, default ``~/.cache/replicate-rl/estimates.json``) and
 reused only while they are younger than ``CACHE_MAX_AGE_S`` and the machine's load is comparable

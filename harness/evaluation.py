@@ -1,8 +1,8 @@
 """The evaluation loop every trainer runs: the deterministic policy for a number of episodes on an
 env seeded by (root seed, evaluation index, episode), so evaluating never moves a training stream.
 
-Finished episodes are kept across an interruption (issue 28: a Ctrl-C in a 10-episode pixel
-evaluation lost them all and the resumed run evaluated from episode 0). While the runner holds
+Finished episodes are kept across an interruption (without it a Ctrl-C in a 10-episode pixel
+evaluation loses them all and the resumed run evaluates from episode 0). While the runner holds
 :func:`kept_episodes` open, each episode's return and length go to ``RUN_DIR/eval_partial.json``
 as it ends; the next evaluation at the same point (env steps, updates, evaluation index, episode
 count) whose agent state hashes the same (its ``state_dict``: networks, optimizers and generators,

@@ -9,7 +9,7 @@ default port 9876) or at the URL ``REPLICATE_LIVE`` names, when one listens ther
 every run of a sweep lines up in one viewer. Cost: one small message per evaluation and per
 training-log row (train_log_every_frames), a flush each; no frames are recorded.
 
-The harness calls three methods (harness/runner.py, marked "issue 17"); this module is the
+The harness calls three methods (harness/runner.py, marked "--live"); this module is the
 only place that knows about rerun there. It is switched on by the environment variable
 ``REPLICATE_LIVE`` (set by ``--live``), so it reaches the sweep's worker processes unchanged.
 """

@@ -48,7 +48,7 @@ def machine() -> dict[str, str | int]:
     except OSError:
         pass
     out = {"host": platform.node(), "platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count() or 0}
-    if "torch" in sys.modules:  # the kernels that ran: one numerical stream per ISA (issue 32)
+    if "torch" in sys.modules:  # the kernels that ran: one numerical stream per ISA
         out["cpu_capability"] = cpu_capability()
     return out
 

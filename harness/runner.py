@@ -426,7 +426,7 @@ class _RunLoop:
                                  self.settings.eval_episodes, self.settings.seed_frames, self.settings.eval_every_frames,
                                  eval_episode_steps=-(-EVAL_EPISODE_FRAMES // ar))
         self.live = LiveRecorder.for_run(self.spec, self.run_dir, self.trainer.env_steps)  # --live: None unless asked
-        self.tb = TensorBoardWriter.for_run(self.run_dir, self.trainer.env_steps)  # issue 28: --tensorboard
+        self.tb = TensorBoardWriter.for_run(self.run_dir, self.trainer.env_steps)  # --tensorboard
         self.t_start = time.time() - self.ls.wall_s
         self.last_t, self.last_steps, self.last_updates = time.time(), self.trainer.env_steps, self.trainer.updates
 
@@ -611,7 +611,7 @@ class _RunLoop:
         self.eval_log.write(self.last_eval)
         if self.live:
             self.live.on_eval(self.last_eval)
-        if self.tb:  # issue 28: --tensorboard
+        if self.tb:  # --tensorboard
             self.tb.on_eval(self.last_eval)
         self.ls.final_extra = final and not due
         self.eval_since_save = True
@@ -632,7 +632,7 @@ class _RunLoop:
         self.train_log.write(row)
         if self.live:
             self.live.on_train_row(row)
-        if self.tb:  # issue 28: --tensorboard
+        if self.tb:  # --tensorboard
             self.tb.on_train_row(row)
         ls.acc.clear()
         self.last_t, self.last_steps, self.last_updates = now, trainer.env_steps, trainer.updates

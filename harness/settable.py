@@ -1,5 +1,5 @@
 """What ``--set SECTION.KEY=VALUE`` can change: every key of a run's ``env``, ``agent`` and ``run``
-tables, with the value the run would use and the field's docstring (issue 28, item 1).
+tables, with the value the run would use and the field's docstring.
 
 A key's value is the resolved table's where the protocol sets it, else the default of the typed
 config that reads the section (``Paper.settings_configs``; ``run`` is always

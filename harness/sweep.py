@@ -104,7 +104,7 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
 
 def _refuse_no_op(paper: Paper, variant, bases: list[RunSpec]) -> None:
     """RunError for a changed key whose value is already every planned base run's: a derived arm
-    of it would repeat the base arm's runs under another name (issue 28, item 1)."""
+    of it would repeat the base arm's runs under another name."""
     for section, table in variant.delta.items():
         for key, value in table.items():
             seen = [(b, settable.base_value(paper, b, section, key)) for b in bases]

@@ -14,7 +14,7 @@ CRC-32C) around ``Event`` protocol buffers holding a ``Summary`` of ``simple_val
 format every TensorBoard reads (``tensorboard/compat/proto/event.proto``, ``summary.proto``).
 
 The switch is the environment variable ``REPLICATE_TENSORBOARD`` (set by ``--tensorboard``), so it
-reaches the sweep's worker processes unchanged; the runner calls the methods marked "issue 28".
+reaches the sweep's worker processes unchanged; the runner calls the methods marked "--tensorboard".
 """
 
 from __future__ import annotations

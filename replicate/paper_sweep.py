@@ -43,9 +43,9 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="resume interrupted runs (always done; kept for scripts)")
     p.add_argument("--dry-run", action="store_true", help="print the plan and exit")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--live", action="store_true",  # issue 17: --live flag
+    p.add_argument("--live", action="store_true",  # --live
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
-    p.add_argument("--tensorboard", action="store_true",  # issue 28
+    p.add_argument("--tensorboard", action="store_true",
                    help="also write each run's eval.csv and train.csv rows as TensorBoard scalars (RUN_DIR/tb/)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
@@ -133,15 +133,15 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
     from harness import estimate, sweep
     from harness.backends import BackendOptions, BackendUnavailable, check_backend
-    from harness.live import ENV as LIVE_ENV  # issue 17: --live flag
+    from harness.live import ENV as LIVE_ENV  # --live
     from harness.runner import RunError
     from protocols import variants
     from replications import PAPERS
 
     device = resolve_device(a.device)
-    if a.live:  # issue 17: --live flag; the env var reaches the runner in every worker process
+    if a.live:  # --live: the env var reaches the runner in every worker process
         os.environ[LIVE_ENV] = os.environ.get(LIVE_ENV) or "1"
-    if a.tensorboard:  # issue 28: the same way
+    if a.tensorboard:  # --tensorboard: the same way
         from harness.tensorboard import ENV as TB_ENV
 
         os.environ[TB_ENV] = "1"

@@ -7,7 +7,7 @@
 
 ``NAMES`` costs nothing to import; ``PAPERS`` imports every paper module (and with them torch,
 mujoco, ...) the first time it is read, so ``replicate --help``, ``list`` and ``PAPER --help``,
-which need only the names and the protocol files, answer at once (issue 28).
+which need only the names and the protocol files, answer at once.
 """
 
 from __future__ import annotations

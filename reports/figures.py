@@ -80,7 +80,7 @@ def _refs(rows: list[dict]):
 def task_charts(report: dict, runs) -> dict[str, svg.Chart]:
     """task -> its chart, every arm of the task in one; and, for every task of the tier (or of
     the report's checks) that no run of ours reached yet, the paper's curves where they ship: the
-    chart a user opens first (issue 28)."""
+    chart a user opens first."""
     by_task: dict = defaultdict(lambda: defaultdict(list))
     for r in runs:
         by_task[r.task][r.arm].append(r)

@@ -8,7 +8,7 @@ compares its seeds with its base arm's seeds in the same sweep at the frames bot
   "better" when it shows derived > base, "worse" when it shows base > derived, else "no
   difference shown". Below ``MIN_SEEDS`` finished seeds on a side, or where the seed counts
   cannot reach 5% at all (2 against 2: the smallest p is 1/6), the row says "too few seeds"
-  and claims nothing (issue 28: 1 seed against 2 read ``P(improvement) 1 [1, 1] ... better``);
+  and claims nothing (1 seed against 2 would read ``P(improvement) 1 [1, 1] ... better``);
 - **probability of improvement** P(derived > base) of the return there (rliable's definition),
   with a 95% percentile bootstrap interval over seeds (``reports.stats.probability_of_improvement_ci``)
   where there are enough seeds and the resamples disagree; an interval that collapses to a point

@@ -1,4 +1,4 @@
-"""Diagnostic (issue #33): the official REDQ loop and agent at the redq ci-tier settings, saving the
+"""Diagnostic: the official REDQ loop and agent at the redq ci-tier settings, saving the
 official agent's networks once the replay holds DUMP_AT transitions (to DUMP_TO), for cmp.py.
 Usage: REDQ_OFFICIAL=DIR DUMP_AT=N DUMP_TO=FILE python learn_official_dump.py SEED."""
 import json

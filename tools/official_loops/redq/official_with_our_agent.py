@@ -1,4 +1,4 @@
-"""Diagnostic (issue #33): the official REDQ loop (train_redq_sac.py, unchanged, via the shared
+"""Diagnostic: the official REDQ loop (train_redq_sac.py, unchanged, via the shared
 runner's facade) driving OUR SACAgent and Replay instead of REDQSACAgent. Usage: SEED."""
 import json, os, sys
 import numpy as np
