@@ -260,7 +260,7 @@ def operating(check, n: int) -> dict:
     its false-replicated rate at a stated wrong effect. Seeded by the check and n alone, so a
     row's figures do not depend on what else the report holds."""
     model, sd, source = spread_model(check)
-    rng = np.random.default_rng([20261218, zlib.crc32(check.id.encode()), n])
+    rng = _operating_rng(check, n)
     out = {"seeds": n, "spread_model": model, "spread": sd, "spread_source": source, "power": None,
            "power_goal": POWER_GOAL, "wrong_effect": None, "false_replicated": None, "note": ""}
     if check.kind == "at_least" and check.calibration:
@@ -295,9 +295,21 @@ def _gate_power(check, mean: float, sd: float, n: int, reps: int, rng: np.random
                           for x in rng.normal(mean, sd, (reps, n))]))
 
 
+def _operating_rng(check, n: int) -> np.random.Generator:
+    return np.random.default_rng([20261218, zlib.crc32(check.id.encode()), n])
+
+
+@functools.lru_cache(maxsize=2048)
+def stated_power(check, n: int) -> float | None:
+    """operating(check, n)["power"] of a value or steps check, the same draws (its power comes
+    first from the same seeded stream), without the false-replicated figure beside it."""
+    return check_power(check, n, OPERATING_REPS, _operating_rng(check, n))
+
+
 def seeds_for_goal(check, n: int, goal: float = POWER_GOAL, max_seeds: int = 60) -> int | None:
-    """The fewest seeds above n at which operating() states power >= goal (None: not by max_seeds)."""
-    power = lambda m: operating(check, m)["power"] or 0.0  # noqa: E731
+    """The fewest seeds above n at which a value or steps check's stated power reaches goal
+    (None: not by max_seeds)."""
+    power = lambda m: stated_power(check, m) or 0.0  # noqa: E731
     lo, hi = n + 1, n + 1
     while power(hi) < goal:
         if hi >= max_seeds:

@@ -78,3 +78,12 @@ def test_a_borrowed_spread_is_sourced_and_only_where_none_is_published(tmp_path,
     path.write_text(bad)
     with pytest.raises(ProtocolError, match=message):
         protocols.load(path)
+
+
+def test_the_seeds_a_withheld_row_asks_for_read_the_rows_own_power():
+    """seeds_for_goal reads stated_power, which must be the power operating() states at each count."""
+    c = next(c for c in _borrowed("redq") if c.id == "redq/Ant-v5/redq/steps@5000")
+    for n in (5, 6, 8):
+        assert K.stated_power(c, n) == K.operating(c, n)["power"]
+    need = K.seeds_for_goal(c, 5)
+    assert need is not None and K.operating(c, need)["power"] >= K.POWER_GOAL > K.operating(c, need - 1)["power"]
