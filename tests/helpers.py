@@ -93,3 +93,21 @@ def write_run(root, paper: str, tier: str, arm: str, task: str, seed: int, curve
 def flat_curve(final: float, budget: int, every: int) -> list[tuple[int, float]]:
     """A curve that rises linearly to ``final`` at half the budget and stays there."""
     return [(f, round(final * min(1.0, 2 * f / budget), 3)) for f in range(0, budget + 1, every)]
+
+
+def run_recorded(spec: RunSpec, wrap):
+    """One real run of ``spec`` through the runner, its trainer's agent replaced by
+    ``wrap(trainer)`` (a recorder): (the trainer, eval.csv's returns by env step)."""
+    import replications
+    from harness.runner import execute
+
+    held = {}
+
+    def build(s):
+        trainer = replications.build_trainer(s)
+        trainer.agent = wrap(trainer)
+        held["trainer"] = trainer
+        return trainer
+
+    assert execute(spec, build, quiet=True) == "ok"
+    return held["trainer"], {int(r["env_steps"]): float(r["return_mean"]) for r in eval_rows(spec.run_dir)}

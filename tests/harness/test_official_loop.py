@@ -42,10 +42,10 @@ import replications
 from agents.replay import Replay
 from envs import mujoco
 from harness.evaluation import run_episodes
-from harness.runner import RunSpec, execute
+from harness.runner import RunSpec
 from harness.seeding import seed_stream
 from protocols.settings import RunSettings
-from tests.helpers import eval_rows
+from tests.helpers import run_recorded
 
 torch.set_num_threads(1)
 
@@ -118,18 +118,9 @@ def replay_rows(replay: Replay) -> dict[str, np.ndarray]:
 
 def ours(spec: RunSpec, paper: str) -> dict:
     """Our runner and trainer, the agent wrapped in a Recorder."""
-    held = {}
-
-    def build(s):
-        trainer = replications.build_trainer(s)
-        trainer.agent = Recorder(trainer.agent, lambda: stored_transitions(trainer.replay))
-        held["trainer"] = trainer
-        return trainer
-
-    assert execute(spec, build, quiet=True) == "ok"
-    trainer = held["trainer"]
+    trainer, evals = run_recorded(spec, lambda t: Recorder(t.agent, lambda: stored_transitions(t.replay)))
     return {"log": trainer.agent.log, "replay": replay_rows(trainer.replay), "agent": trainer.agent.agent,
-            "evals": {int(r["env_steps"]): float(r["return_mean"]) for r in eval_rows(spec.run_dir)}}
+            "evals": evals}
 
 
 def official_loop(spec: RunSpec, paper: str) -> dict:

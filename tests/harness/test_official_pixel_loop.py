@@ -41,10 +41,10 @@ import replications
 from agents.replay import Replay
 from envs import pixel_reach
 from harness.evaluation import run_episodes
-from harness.runner import RunSpec, execute
+from harness.runner import RunSpec
 from harness.seeding import seed_stream
 from protocols.settings import RunSettings
-from tests.helpers import eval_rows
+from tests.helpers import run_recorded
 
 torch.set_num_threads(1)
 
@@ -139,20 +139,10 @@ class Recorder:
 
 
 def ours(spec: RunSpec) -> dict:
-    held = {}
-
-    def build(s):
-        trainer = replications.build_trainer(s)
-        trainer.agent = Recorder(trainer.agent, lambda: our_support(trainer.replay))
-        held["trainer"] = trainer
-        return trainer
-
-    assert execute(spec, build, quiet=True) == "ok"
-    trainer = held["trainer"]
+    trainer, evals = run_recorded(spec, lambda t: Recorder(t.agent, lambda: our_support(t.replay)))
     gamma = RunSettings.of(spec.settings).discount
     return {"log": trainer.agent.log, "supports": trainer.agent.supports, "agent": trainer.agent.agent,
-            "contents": our_contents(trainer.replay, gamma),
-            "evals": {int(r["env_steps"]): float(r["return_mean"]) for r in eval_rows(spec.run_dir)}}
+            "contents": our_contents(trainer.replay, gamma), "evals": evals}
 
 
 class Harness:
