@@ -2,7 +2,7 @@
 
 Refresh (after a dependency change, or to move to newer releases on purpose):
     python -m venv /tmp/lock && . /tmp/lock/bin/activate
-    pip install torch==2.13.0 && pip install -e ".[test,slurm,ray,driving]"   # no -c: resolve afresh
+    pip install torch==2.13.0 && pip install -e ".[test,slurm,ray,driving,video]"   # no -c: resolve afresh
     python -m pytest -q -m "not slow" && python .ci/lock.py                  # pin what passed
 Then commit constraints.txt; .ci/run and the README's set-up commands install with `-c constraints.txt`.
 """

@@ -8,7 +8,8 @@ as it ends; the next evaluation at the same point (env steps, updates, evaluatio
 count) whose agent state hashes the same (its ``state_dict``: networks, optimizers and generators,
 so the policy is the one that played them) takes them as they are and plays only the rest. Each
 episode has its own seed, so that is what a straight evaluation would have returned; episodes of
-a shared env stream (``seed_each=False``) and a traced first episode are played again.
+a shared env stream (``seed_each=False``) and a traced first episode are played again, and so
+is an episode being recorded (``--video``, harness/video.py).
 """
 
 from __future__ import annotations
@@ -24,11 +25,24 @@ from typing import Any
 import numpy as np
 
 from harness.progress import eval_episode_done, eval_step_done
+from harness import video
 from harness.seeding import seed_stream
 
 PARTIAL = "eval_partial.json"
 _kept: dict | None = None
 """The evaluation in progress, while the runner keeps its episodes: path, env steps, updates."""
+_watchers: list = []
+"""Callables told ``(episode, return, agent steps)`` as each episode ends (``replicate replay``)."""
+
+
+@contextlib.contextmanager
+def watching(callback):
+    """Tell ``callback(episode, return, length)`` of each evaluation episode as it ends, kept ones included."""
+    _watchers.append(callback)
+    try:
+        yield
+    finally:
+        _watchers.remove(callback)
 
 
 @contextlib.contextmanager
@@ -132,15 +146,21 @@ def run_episodes(env, agent, seed: int, evaluation: int, episodes: int, agent_st
     kept = _load_kept(ctx, evaluation, episodes, print_) if ctx is not None else {}
     if trace_first:
         kept.pop(0, None)  # its trace is not kept: played again
+    tape = video.active()  # --video: the episodes it wants are played again, so their video is whole
+    for ep in [i for i in kept if tape is not None and tape.wants(i)]:
+        kept.pop(ep)
     finished: dict[int, tuple[float, int]] = dict(kept)
     for ep in range(episodes):
         if ep in kept:
             r, n = kept[ep]
             out.returns.append(r)
             out.lengths.append(n)
-            eval_episode_done()
+            _episode_ended(ep, r, n)
             continue
+        taping = tape is not None and tape.wants(ep)
         obs, _ = env.reset(seed=seed_stream(seed, "eval_episode", evaluation, ep) if seed_each else None)
+        if taping:
+            tape.frame(env, obs)
         total, n, done = 0.0, 0, False
         while not done:
             action = agent.act(obs, agent_steps, eval_mode=True)
@@ -149,12 +169,20 @@ def run_episodes(env, agent, seed: int, evaluation: int, episodes: int, agent_st
                 out.trace.append((obs, action, float(reward)))
             total, n, done = total + float(reward), n + 1, terminated or truncated
             obs = next_obs
+            if taping:
+                tape.frame(env, obs)
             eval_step_done()
         out.returns.append(total)
         out.lengths.append(n)
         if ctx is not None:
             finished[ep] = (total, n)
             _save_kept(ctx, evaluation, episodes, print_, finished)
-        eval_episode_done()
+        _episode_ended(ep, total, n)
     out.kept = len(kept)
     return out
+
+
+def _episode_ended(ep: int, total: float, n: int) -> None:
+    for tell in list(_watchers):
+        tell(ep, total, n)
+    eval_episode_done()

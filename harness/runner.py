@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from harness import checkpoint as ckpt
-from harness import evaluation, locks, provenance, records
+from harness import evaluation, locks, provenance, records, video
 from harness.live import LiveRecorder
 from harness.tensorboard import TensorBoardWriter
 from harness.malloc import keep_freed_memory
@@ -600,7 +600,9 @@ class _RunLoop:
         trainer = self.trainer
         self.progress.begin_eval(trainer.env_steps)
         partial = self.run_dir / evaluation.PARTIAL
-        with self.stop.abortable(), evaluation.kept_episodes(partial, trainer.env_steps, trainer.updates):
+        clip = video.path_for(self.run_dir, trainer.env_steps) if video.enabled() else None  # --video
+        with self.stop.abortable(), evaluation.kept_episodes(partial, trainer.env_steps, trainer.updates), \
+                video.recording(clip):
             row = trainer.evaluate()
         partial.unlink(missing_ok=True)
         due = trainer.env_steps >= self.ls.next_eval

@@ -47,6 +47,9 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also write each run's eval.csv and train.csv rows as TensorBoard scalars (RUN_DIR/tb/)")
+    p.add_argument("--video", action="store_true",
+                   help="record one evaluation episode of every evaluation as MP4 (RUN_DIR/video/eval_FRAMES.mp4), "
+                        "shown in report.html and report.rrd")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
                         "named by the change (drqv2+lr=3e-4) beside its base arm")
@@ -153,6 +156,8 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     try:
         proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
         plan_out = sys.stdout if a.dry_run else sys.stderr
+        if a.video:  # --video: refused before anything is printed or run where no frame can be drawn
+            _check_video(runs)
         sweep.print_plan(proto, runs, file=plan_out, detail=True if a.plan_detail else None)
         _print_suite_power(proto, a.tier, runs, plan_out, a.quiet and not a.dry_run)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
@@ -178,6 +183,17 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except BackendUnavailable as e:
         raise UsageError(str(e)) from None
+
+
+def _check_video(runs) -> None:
+    """``--video``: one line (exit 2) for a run that cannot be recorded or a missing encoder; else
+    switch it on for every run (the env var reaches each worker process)."""
+    from harness import video
+
+    why = next((w for w in (video.refusal(r.spec) for r in runs) if w), None) or video.missing_encoder()
+    if why:
+        raise UsageError(f"--video: {why}")
+    os.environ[video.ENV] = "1"
 
 
 def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:
