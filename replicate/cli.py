@@ -110,6 +110,12 @@ def cmd_doctor(argv: list[str]) -> int:
     return doctor.main(argv)
 
 
+def cmd_replay(argv: list[str]) -> int:
+    from replicate import replay
+
+    return replay.main(argv)
+
+
 def cmd_nightly(argv: list[str]) -> int:
     from replicate import nightly
 
@@ -117,7 +123,7 @@ def cmd_nightly(argv: list[str]) -> int:
 
 
 COMMANDS = {"list": cmd_list, "report": cmd_report, "doctor": cmd_doctor, "bench": cmd_bench,
-            "nightly": cmd_nightly}
+            "nightly": cmd_nightly, "replay": cmd_replay}
 
 
 HELP = """replicate: run a paper's replication protocol and report, check by check, whether its
@@ -132,6 +138,7 @@ commands:
   nightly      every paper's ci and nightly tiers, history, comparison with the last good night
   doctor       GL backend runs will use, render rate and its health, torch device, versions
   bench NAME   throughput benchmarks; JSON on stdout
+  replay RUN_DIR  play a run's checkpointed policy again: its returns, and an MP4 with --out
 
 examples:
   replicate drqv2 --tier ci --dry-run               the plan and its estimated wall time
@@ -139,6 +146,7 @@ examples:
   replicate drqv2 --tier ci --set agent.lr=3e-4     a derived arm, drqv2+lr=3e-4, beside drqv2
   replicate report runs                             rebuild every report under runs/
   replicate doctor                                  what a run on this machine will use
+  replicate replay RUN_DIR --out agent.mp4          the checkpoint's policy, on video
 
 exit status: 0 done; 1 a run failed or a required check did not hold; 2 bad input (one line on
 stderr); 130 interrupted after the checkpoint was written."""

@@ -67,7 +67,7 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
 def cmd_paper(paper: str, argv: list[str]) -> int:
     if paper not in NAMES:
         raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(NAMES))}; "
-                         "commands: list, report, doctor, bench, nightly)")
+                         "commands: list, report, doctor, bench, nightly, replay)")
     a = _paper_parser(paper).parse_args(argv)
     if a.show_settings:
         return _show_settings(paper, a)

@@ -10,6 +10,7 @@ read ``# PAPER / TIER: N replicated / M checks``.
 
 from __future__ import annotations
 
+import base64
 import html
 import math
 import re
@@ -39,6 +40,20 @@ class Section:
 class Chart:
     name: str
     alt: str
+
+
+@dataclass
+class Video:
+    path: str
+    """Relative to the tier directory (report.md and report.html sit there)."""
+    caption: str
+
+
+VIDEO_INLINE_BYTES = 1 << 20
+"""report.html embeds a video (base64) only up to 1 MiB: a 1000-frame state-task episode is a few
+hundred KB; a larger one is linked by its relative path."""
+VIDEO_INLINE_TOTAL = 8 << 20
+"""...and at most 8 MiB of video inline per report (about 11 MiB as base64); later ones are linked."""
 
 
 def fmt(x, digits=4) -> str:
@@ -217,6 +232,12 @@ def task_sections(report: dict, charts: dict[str, str]) -> list[Section]:
             blocks.append(Table(["arm", "env steps", "seeds", "mean", "std"],
                                 [[q["arm"], fmt(q["env_steps"]), str(q["seeds"]), f"{q['mean']:.3g}", f"{q['std']:.3g}"]
                                  for q in bias]))
+        clips = [v for v in report.get("videos", []) if v["task"] == task]
+        if clips:
+            blocks.append("The last evaluation's first episode of each recorded run (`--video`; every evaluation's "
+                          "is in the run's video/ directory):")
+            blocks += [Video(v["path"], f"{v['arm']} seed {v['seed']} at {fmt(v['env_steps'])} env steps")
+                       for v in clips]
         bad = [f"{r['arm']}/seed_{r['seed']}: " + r.get("state", f"{r['status']} at {r['env_steps']} env steps: "
                                                               f"{r['reason']}")
                for r in report["run_list"] if r["task"] == task and r["status"] != "ok"]
@@ -349,6 +370,8 @@ def _md_block(block, svg_dir: str) -> list[str]:
         return [block, ""]
     if isinstance(block, Chart):
         return [f"![{block.alt}]({svg_dir}/{block.name})", ""]
+    if isinstance(block, Video):
+        return [f"- video: [{block.caption}]({block.path})", ""]
     if isinstance(block, Table):
         lines = ["| " + " | ".join(block.header) + " |", "|" + "---|" * len(block.header)]
         return lines + ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in block.rows] + [""]
@@ -374,7 +397,16 @@ def _inline(text: str) -> str:
     return re.sub(r"(?<![\w*])\*([^*\s][^*]*?)\*(?![\w*])", r"<em>\1</em>", t)
 
 
-def _html_block(block, svgs: dict[str, str]) -> str:
+def _html_block(block, svgs: dict[str, str], videos: dict[str, bytes] | None = None) -> str:
+    if isinstance(block, Video):
+        data = (videos or {}).get(block.path)
+        cap = html.escape(block.caption)
+        link = f'<a href="{html.escape(block.path)}">{html.escape(block.path)}</a>'
+        if data is None:
+            return f'<figure class="video"><figcaption>{cap}: {link} (linked, not inline)</figcaption></figure>'
+        src = "data:video/mp4;base64," + base64.b64encode(data).decode()
+        return (f'<figure class="video"><video controls muted loop playsinline preload="metadata" src="{src}">'
+                f'</video><figcaption>{cap} ({link})</figcaption></figure>')
     if isinstance(block, str):
         return f"<p>{_inline(block)}</p>"
     if isinstance(block, Chart):
@@ -392,7 +424,9 @@ def _html_block(block, svgs: dict[str, str]) -> str:
 STYLE = """body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222;line-height:1.4}
 table{border-collapse:collapse;margin:.5em 0;font-size:13px}th,td{border:1px solid #ccc;padding:3px 6px;text-align:left;vertical-align:top}
 table.checks th{cursor:pointer;background:#f3f3f3;user-select:none}table.checks th.sorted-asc::after{content:" \\25B2"}
-table.checks th.sorted-desc::after{content:" \\25BC"}figure.chart{margin:.5em 0}figure.chart svg{display:block;width:100%;max-width:960px;height:auto}code{background:#f4f4f4;padding:0 2px}"""
+table.checks th.sorted-desc::after{content:" \\25BC"}figure.chart{margin:.5em 0}figure.chart svg{display:block;width:100%;max-width:960px;height:auto}code{background:#f4f4f4;padding:0 2px}
+figure.video{display:inline-block;margin:.5em 1em .5em 0;vertical-align:top}figure.video video{display:block;width:256px;height:auto;image-rendering:pixelated;background:#000}
+figure.video figcaption{font-size:13px}"""
 
 SCRIPT = r"""(function(){
   var table = document.querySelector('table.checks');
@@ -422,9 +456,10 @@ SCRIPT = r"""(function(){
 })();"""
 
 
-def to_html(report: dict, charts: dict[str, str], svgs: dict[str, str]) -> str:
+def to_html(report: dict, charts: dict[str, str], svgs: dict[str, str], videos: dict[str, bytes] | None = None) -> str:
     """One self-contained page: SVG inline, the checks table sortable by clicking its header,
-    no network (no external script, style, font or image)."""
+    no network (no external script, style, font or image); ``videos`` (path -> MP4 bytes) are
+    embedded, within the bounds above, and any other recorded video linked by its relative path."""
     title = first_line(report)[2:]
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>", f"<h1>{html.escape(title)}</h1>"]
@@ -433,7 +468,7 @@ def to_html(report: dict, charts: dict[str, str], svgs: dict[str, str]) -> str:
         parts.append(f"<section{attr}>")
         if sec.title:
             parts.append(f"<h{sec.level}>{html.escape(sec.title)}</h{sec.level}>")
-        parts += [_html_block(b, svgs) for b in sec.blocks]
+        parts += [_html_block(b, svgs, videos) for b in sec.blocks]
         parts.append("</section>")
     parts += [f"<script>{SCRIPT}</script>", "</body></html>"]
     return "\n".join(parts) + "\n"

@@ -426,7 +426,23 @@ def build(tier_dir: Path) -> dict:
         "checks": rows,
         "version_mix": versions.mixed(runs),
         "variants": variants.compare(runs, proto),
+        "videos": _videos(runs, tier_dir),
     }
+
+
+def _videos(runs: list[Run], tier_dir: Path) -> list[dict]:
+    """Each recorded run's last evaluation video (``--video``), its path relative to the tier directory."""
+    from harness import video
+
+    out = []
+    for r in runs:
+        clips = video.videos(r.path)
+        if clips:
+            frames, path = clips[-1]
+            out.append({"arm": r.arm, "task": r.task, "seed": r.seed, "env_steps": frames,
+                        "path": path.relative_to(tier_dir).as_posix(), "bytes": path.stat().st_size,
+                        "evaluations_recorded": len(clips)})
+    return out
 
 
 SUITE_RULE = (f"per task P(our seed beats the paper's), ties 1/2, averaged over the tasks with a Hanley-McNeil "
@@ -676,10 +692,26 @@ def write(tier_dir: Path, report: dict | None = None) -> dict:
         if stale.name not in names.values():
             stale.unlink()
     svgs = {n: (tier_dir / "report_svg" / n).read_text() for n in names.values()}
-    write_rrd(tier_dir / "report.rrd", charts)
+    clips = report.get("videos", [])
+    write_rrd(tier_dir / "report.rrd", charts,
+              videos=[(v["task"], v["arm"], v["seed"], tier_dir / v["path"]) for v in clips])
     records.write_text_atomic(tier_dir / "report.md", render.to_md(report, names))
-    records.write_text_atomic(tier_dir / "report.html", render.to_html(report, names, svgs))
+    records.write_text_atomic(tier_dir / "report.html", render.to_html(report, names, svgs, _inline_videos(tier_dir, clips)))
     return report
+
+
+def _inline_videos(tier_dir: Path, clips: list[dict]) -> dict[str, bytes]:
+    """The videos report.html carries inline (path -> MP4 bytes), in report order, each at most
+    render.VIDEO_INLINE_BYTES and all together at most render.VIDEO_INLINE_TOTAL; the rest are linked."""
+    out, total = {}, 0
+    for v in clips:
+        if v["bytes"] <= render.VIDEO_INLINE_BYTES and total + v["bytes"] <= render.VIDEO_INLINE_TOTAL:
+            try:
+                out[v["path"]] = (tier_dir / v["path"]).read_bytes()
+            except OSError:
+                continue
+            total += v["bytes"]
+    return out
 
 
 def _fmt(x, digits=4) -> str:

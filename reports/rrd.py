@@ -5,8 +5,11 @@ Per task: each arm's seeds (thin, in shades of the arm's colour), its mean (bold
 check's reference as a series of its own: the expected value and its band at the check's budget
 (points), an at-least threshold (a flat line), a steps-to-threshold band (points at the band's
 ends on the threshold). All on an ``env_steps`` sequence timeline, with a blueprint of one
-time-series view per task. The stream goes straight to a file: no viewer is spawned and no
-socket is opened. harness/live.py streams the same entities while a run trains.
+time-series view per task. Runs recorded with ``--video``: the last evaluation's MP4 as an
+``AssetVideo`` at ``/TASK/video/ARM/seed_S``, its frames referenced on a ``video_time`` timeline
+(rerun decodes the file itself; the blueprint adds a 2-D view per video). The stream goes straight
+to a file: no viewer is spawned and no socket is opened. harness/live.py streams the same
+entities while a run trains.
 """
 
 from __future__ import annotations
@@ -70,11 +73,29 @@ def _points(rec, entity, x, y, colour, name, marker="diamond", size=6.0) -> None
     _columns(rec, entity, np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
 
-def blueprint(tasks: Sequence[str]) -> rrb.Blueprint:
-    """One time-series view per task, so arms are compared on the same axes, legend shown."""
+def blueprint(tasks: Sequence[str], videos: Sequence[tuple[str, str]] = ()) -> rrb.Blueprint:
+    """One time-series view per task, so arms are compared on the same axes, legend shown; one
+    2-D view per video (entity, name)."""
     views = [rrb.TimeSeriesView(origin=f"/{_part(task)}", name=str(task),
                                 plot_legend=rrb.PlotLegend(visible=True)) for task in tasks]
+    views += [rrb.Spatial2DView(origin=entity, name=name) for entity, name in videos]
     return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
+
+
+VIDEO_TIMELINE = "video_time"
+
+
+def video_entity(task: str, arm: str, seed: int) -> str:
+    return f"/{_part(task)}/video/{_part(arm)}/seed_{_part(seed)}"
+
+
+def _log_video(rec: rr.RecordingStream, entity: str, path: Path) -> None:
+    """An MP4 as rerun's own video: the asset once, a frame reference per frame on the video timeline."""
+    asset = rr.AssetVideo(path=path)
+    rec.log(entity, asset, static=True)
+    ns = asset.read_frame_timestamps_nanos()
+    rec.send_columns(entity, indexes=[rr.TimeColumn(VIDEO_TIMELINE, duration=1e-9 * ns)],
+                     columns=rr.VideoFrameReference.columns_nanos(ns))
 
 
 def _log_arm(rec, base: str, arm: svg.ArmCurves, colour: str, x_end: float) -> tuple[float, float] | None:
@@ -137,13 +158,14 @@ def write_rrd(
     charts: Mapping[str, svg.Chart] | Curves,
     expected: Expected | None = None,
     app_id: str = "replicate-rl",
+    videos: Sequence[tuple[str, str, int, Path]] = (),
 ) -> Path:
     """Write the report's charts (task -> :class:`svg.Chart`) to ``path``.
 
     Also accepts the older form: ``charts`` as task -> arm -> seed -> [(env_steps, return)] and
     ``expected`` as (task, arm) -> the paper's (value, lo, hi), drawn as flat lines across the
-    arm's env steps. The recording id is derived from the path, so rewriting a report does not
-    scatter fresh ids.
+    arm's env steps. ``videos``: (task, arm, seed, MP4 path) of each recorded run's last video.
+    The recording id is derived from the path, so rewriting a report does not scatter fresh ids.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -153,7 +175,8 @@ def write_rrd(
     rec = rr.RecordingStream(
         app_id, recording_id=uuid.uuid5(uuid.NAMESPACE_URL, str(path.resolve())), send_properties=False
     )
-    rec.save(path, default_blueprint=blueprint(list(charts)))
+    clips = [(video_entity(t, a, sd), f"{t} {a} seed {sd}", Path(p)) for t, a, sd, p in videos]
+    rec.save(path, default_blueprint=blueprint(list(charts), [(e, n) for e, n, _ in clips]))
     try:
         for task, chart in charts.items():
             root = f"/{_part(task)}"
@@ -179,6 +202,8 @@ def write_rrd(
                 _line(rec, f"{root}/official/mean", gx, gy, OFFICIAL_MEAN_RGB, 2.0, f"{off.label} mean")
             span = (min([s[0] for s in spans] + [0.0]), max([s[1] for s in spans] + [chart.x_max or 0.0, 1.0]))
             _log_refs(rec, root, str(task), chart, span)
+        for entity, _, clip in clips:
+            _log_video(rec, entity, clip)
         rec.flush()
     finally:
         rec.disconnect()
