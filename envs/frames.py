@@ -16,7 +16,7 @@ import os
 import numpy as np
 
 STATE_SIZE = 256
-"""Side in pixels of a state task's rendered frame (a 1000-frame MP4 of it is a few hundred KB)."""
+"""Side in pixels of a state task's rendered frame (Hopper: about 75 bytes a frame in the MP4)."""
 
 
 def pixel_frame(obs) -> np.ndarray | None:
@@ -52,7 +52,8 @@ class Framer:
             return lambda: self._mujoco(physics.model.ptr, physics.data.ptr, self.env._camera)
         inner = getattr(self.env, "unwrapped", self.env)
         if hasattr(inner, "model") and hasattr(inner, "data") and type(inner.model).__module__.startswith("mujoco"):
-            return lambda: self._mujoco(inner.model, inner.data, -1)
+            camera = 0 if inner.model.ncam else -1  # the model's first camera (Hopper's tracks it), else the free one
+            return lambda: self._mujoco(inner.model, inner.data, camera)
         if hasattr(inner, "render") and "rgb_array" in getattr(inner, "metadata", {}).get("render_modes", []):
             os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
             inner.render_mode = "rgb_array"  # classic control draws its state; nothing is stepped
@@ -62,11 +63,24 @@ class Framer:
     def _mujoco(self, model, data, camera) -> np.ndarray:
         import mujoco
 
-        if self._renderer is None:
-            side = min(self.size, int(model.vis.global_.offwidth), int(model.vis.global_.offheight))
-            self._renderer = mujoco.Renderer(model, side, side)
-        self._renderer.update_scene(data, camera=camera)
-        return self._renderer.render().copy()
+        r = self._renderer
+        if r is None:
+            # the offscreen buffer exactly the frame while the context is made (the models' 640x480
+            # is cleared whole every frame); a visual option only, put back at once
+            g = model.vis.global_
+            old = (int(g.offwidth), int(g.offheight))
+            g.offwidth = g.offheight = self.size
+            try:
+                r = self._renderer = mujoco.Renderer(model, self.size, self.size)
+            finally:
+                g.offwidth, g.offheight = old
+        r.update_scene(data, camera=camera)
+        # no shadow or reflection pass: on software GL Hopper at 256 px takes about 200 ms a frame
+        # with them (the 4096^2 shadow map), 26 ms without them and with the 256 px buffer (this
+        # project's 2-core machine under load; a GPU's EGL is far faster)
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
+            r.scene.flags[flag] = 0
+        return r.render().copy()
 
     def close(self) -> None:
         if self._renderer is not None:
