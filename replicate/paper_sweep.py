@@ -178,6 +178,10 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+    if a.video:  # after the estimate (its scratch runs record nothing); the env var reaches every worker process
+        from harness.video import ENV as VIDEO_ENV
+
+        os.environ[VIDEO_ENV] = "1"
     try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
@@ -186,14 +190,12 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
 
 
 def _check_video(runs) -> None:
-    """``--video``: one line (exit 2) for a run that cannot be recorded or a missing encoder; else
-    switch it on for every run (the env var reaches each worker process)."""
+    """``--video``: one line (exit 2) for a run that cannot be recorded or a missing encoder."""
     from harness import video
 
     why = next((w for w in (video.refusal(r.spec) for r in runs) if w), None) or video.missing_encoder()
     if why:
         raise UsageError(f"--video: {why}")
-    os.environ[video.ENV] = "1"
 
 
 def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:

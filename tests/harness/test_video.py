@@ -135,3 +135,50 @@ def test_an_interrupted_recording_leaves_no_file(tmp_path):
         for i in range(5):
             rec.frame(_Pixels(), np.full((3, 15, 17), 40 * i, np.uint8))  # odd sides are padded
     assert rec.written == path and len(decoded(path)) == 5 and decoded(path)[0].shape == (16, 18, 3)
+
+
+class _Env:
+    """Three steps an episode of 8x8 frames; the reward is the reset seed's."""
+
+    action_repeat = 1
+
+    def __init__(self):
+        self.resets = []
+
+    def reset(self, seed=None):
+        self.resets.append(seed)
+        self.seed, self.t = seed, 0
+        return np.zeros((3, 8, 8), np.uint8), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full((3, 8, 8), 60 * self.t, np.uint8), float(self.seed % 97), False, self.t >= 3, {}
+
+
+class _Agent:
+    def __init__(self, stop_after=None):
+        self.calls, self.stop_after = 0, stop_after
+
+    def act(self, obs, agent_steps, eval_mode):
+        self.calls += 1
+        if self.stop_after is not None and self.calls > self.stop_after:
+            raise KeyboardInterrupt  # Ctrl-C inside episode 2, episodes 0 (taped) and 1 kept
+        return np.zeros(1)
+
+    def state_dict(self):
+        return {"w": np.array([1.0])}
+
+
+def test_a_resumed_evaluation_plays_its_taped_episode_again(tmp_path):
+    partial, clip = tmp_path / evaluation.PARTIAL, tmp_path / "video" / "eval_0.mp4"
+    straight = evaluation.run_episodes(_Env(), _Agent(), 7, 0, 3, 0)
+    with pytest.raises(KeyboardInterrupt):
+        with evaluation.kept_episodes(partial, 0, 0), video.recording(clip):
+            evaluation.run_episodes(_Env(), _Agent(stop_after=6), 7, 0, 3, 0)
+    assert partial.exists() and not clip.exists() and not list(tmp_path.rglob("*.tmp"))
+    env = _Env()
+    with evaluation.kept_episodes(partial, 0, 0), video.recording(clip) as rec:
+        again = evaluation.run_episodes(env, _Agent(), 7, 0, 3, 0)
+    assert again.returns == straight.returns
+    assert again.kept == 1 and len(env.resets) == 2  # episode 0 again (taped), 1 kept, 2 played
+    assert rec.written == clip and len(decoded(clip)) == 4
