@@ -55,7 +55,8 @@ class Framer:
             camera = 0 if inner.model.ncam else -1  # the model's first camera (Hopper's tracks it), else the free one
             return lambda: self._mujoco(inner.model, inner.data, camera)
         if hasattr(inner, "render") and "rgb_array" in getattr(inner, "metadata", {}).get("render_modes", []):
-            os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+            for key, value in (("PYGAME_HIDE_SUPPORT_PROMPT", "1"), ("SDL_AUDIODRIVER", "dummy")):
+                os.environ.setdefault(key, value)  # no banner on stdout, no audio device looked for
             inner.render_mode = "rgb_array"  # classic control draws its state; nothing is stepped
             return lambda: np.ascontiguousarray(inner.render())
         return lambda: None
