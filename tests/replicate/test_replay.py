@@ -113,3 +113,21 @@ def test_video_is_refused_where_nothing_can_be_drawn(tmp_path, capsys, monkeypat
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--video: lidar:" in err
     assert video.ENV not in os.environ
+
+
+def test_report_html_keeps_its_videos_within_the_bound(tmp_path):
+    from reports import render
+    from reports import report as rep
+
+    clips = []
+    for i, size in enumerate([render.VIDEO_INLINE_BYTES + 1] + [700_000] * 14):
+        (tmp_path / f"v{i}.mp4").write_bytes(b"\0" * size)
+        clips.append({"path": f"v{i}.mp4", "bytes": size})
+    inline = rep._inline_videos(tmp_path, clips)
+    assert "v0.mp4" not in inline  # over 1 MiB: linked
+    assert sum(len(b) for b in inline.values()) <= render.VIDEO_INLINE_TOTAL
+    assert len(inline) == render.VIDEO_INLINE_TOTAL // 700_000
+    linked = render._html_block(render.Video("v0.mp4", "a seed 0"), {}, inline)
+    shown = render._html_block(render.Video("v1.mp4", "a seed 1"), {}, inline)
+    assert '<a href="v0.mp4">' in linked and "<video" not in linked
+    assert "<video" in shown and "data:video/mp4;base64," in shown
