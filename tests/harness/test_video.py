@@ -182,3 +182,37 @@ def test_a_resumed_evaluation_plays_its_taped_episode_again(tmp_path):
     assert again.returns == straight.returns
     assert again.kept == 1 and len(env.resets) == 2  # episode 0 again (taped), 1 kept, 2 played
     assert rec.written == clip and len(decoded(clip)) == 4
+
+
+def test_ctrl_c_in_a_recorded_evaluation_stops_at_once_and_the_resume_is_a_straight_run(tmp_path, monkeypatch):
+    import time
+
+    plain, spec = pixel_spec(tmp_path / "plain"), pixel_spec(tmp_path / "stopped")
+    assert run(plain, monkeypatch, False)[0] == "ok"
+    sent = {}
+
+    def build(s):
+        trainer = replications.build_trainer(s)
+        act, calls = trainer.agent.act, [0]
+
+        def act_and_maybe_interrupt(obs, agent_steps, eval_mode=False):
+            if eval_mode:
+                calls[0] += 1
+                if calls[0] == 80:  # evaluation 1 (at 50 frames), episode 1, its 5th step: episode 0 taped
+                    sent["t"] = time.monotonic()
+                    os.kill(os.getpid(), signal.SIGINT)
+            return act(obs, agent_steps, eval_mode=eval_mode)
+
+        trainer.agent.act = act_and_maybe_interrupt
+        return trainer
+
+    with pytest.raises(Interrupted) as stopped:
+        run(spec, monkeypatch, True, build=build)
+    assert time.monotonic() - sent["t"] < 2.0
+    assert "keeps its 1 finished episode(s) of 2" in str(stopped.value)
+    d = Path(spec.run_dir)
+    assert [n for n, _ in video.videos(d)] == [0] and not list(d.rglob("*.tmp"))  # the cut video is gone
+    assert run(spec, monkeypatch, True)[0] == "ok"
+    assert eval_rows(spec.run_dir) == eval_rows(plain.run_dir)
+    assert train_rows(spec.run_dir) == train_rows(plain.run_dir)
+    assert [n for n, _ in video.videos(d)] == [0, 50, 100, 150]
