@@ -47,6 +47,9 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
                    help="stream each run's evaluations and training rows to RUN_DIR/live.rrd (and a listening rerun viewer)")
     p.add_argument("--tensorboard", action="store_true",
                    help="also write each run's eval.csv and train.csv rows as TensorBoard scalars (RUN_DIR/tb/)")
+    p.add_argument("--video", action="store_true",
+                   help="record one evaluation episode of every evaluation as MP4 (RUN_DIR/video/eval_FRAMES.mp4), "
+                        "shown in report.html and report.rrd")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="sets",
                    help="change one setting (env., agent. or run.; a TOML value), repeatable: runs a derived arm "
                         "named by the change (drqv2+lr=3e-4) beside its base arm")
@@ -64,7 +67,7 @@ def _paper_parser(paper: str) -> argparse.ArgumentParser:
 def cmd_paper(paper: str, argv: list[str]) -> int:
     if paper not in NAMES:
         raise UsageError(f"unknown paper or command {paper!r} (papers: {', '.join(sorted(NAMES))}; "
-                         "commands: list, report, doctor, bench, nightly)")
+                         "commands: list, report, doctor, bench, nightly, replay)")
     a = _paper_parser(paper).parse_args(argv)
     if a.show_settings:
         return _show_settings(paper, a)
@@ -153,6 +156,8 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     try:
         proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)
         plan_out = sys.stdout if a.dry_run else sys.stderr
+        if a.video:  # --video: refused before anything is printed or run where no frame can be drawn
+            _check_video(runs)
         sweep.print_plan(proto, runs, file=plan_out, detail=True if a.plan_detail else None)
         _print_suite_power(proto, a.tier, runs, plan_out, a.quiet and not a.dry_run)
         sweep.check_memory(runs, workers if a.backend == "local" else 1, device)
@@ -173,11 +178,24 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
                              ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+    if a.video:  # after the estimate (its scratch runs record nothing); the env var reaches every worker process
+        from harness.video import ENV as VIDEO_ENV
+
+        os.environ[VIDEO_ENV] = "1"
     try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
     except BackendUnavailable as e:
         raise UsageError(str(e)) from None
+
+
+def _check_video(runs) -> None:
+    """``--video``: one line (exit 2) for a run that cannot be recorded or a missing encoder."""
+    from harness import video
+
+    why = next((w for w in (video.refusal(r.spec) for r in runs) if w), None) or video.missing_encoder()
+    if why:
+        raise UsageError(f"--video: {why}")
 
 
 def _print_suite_power(proto, tier: str, runs, file, skip: bool) -> None:
