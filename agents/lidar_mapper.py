@@ -14,13 +14,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from agents.types import ranged
+
 
 @dataclass(frozen=True)
 class MapperConfig:
     arch: str = "toy"  # "toy" (Fig. 8) or "large" (Small/Large envs' deeper model)
-    lr: float = 1e-3  # Adam, as supervised_agent.py; 0 freezes the network (the no-learning control)
-    batch: int = 4  # consecutive steps per gradient step (supervised_agent.py, 1 epoch per batch)
-    updates_per_batch: int = 1  # gradient steps on each collected batch
+    lr: float = ranged(1e-3, 0, 10)  # Adam, as supervised_agent.py; 0 freezes the network (the no-learning control)
+    batch: int = ranged(4, 1, 4096)  # consecutive steps per gradient step (supervised_agent.py, 1 epoch per batch)
+    updates_per_batch: int = ranged(1, 1, 1000)  # gradient steps on each collected batch
 
 
 class SameConv3d(nn.Module):

@@ -22,6 +22,7 @@ from torch import nn
 from agents.lidar_mapper import SameConv3d, glorot_init
 from agents.networks import soft_update_
 from agents.prioritized import PrioritizedReplay
+from agents.types import ranged
 
 Tracer = Callable[[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
 
@@ -31,30 +32,30 @@ class PlannerConfig:
     """Hyper-parameters of the learned planners (docs/references/lidar.md#planners); None = the
     planner's own default."""
 
-    density: tuple[int, int] = (40, 30)  # ray grid (W, H)
-    max_rays: int = 15  # K
-    gamma: float | None = None  # DQN 0.99, DDPG 0.975, beta 0.9, beta_ext 0.975, wolpertinger 0.95
-    tau: float | None = None  # DQN/DDPG 0.01, beta/beta_ext 0.0025, wolpertinger 0.1
-    lr_critic: float = 1e-3  # Q-network / critic (Adam)
-    lr_actor: float = 1e-4  # actor (Adam)
-    memory: int = 4096  # replay capacity (thesis 4096; Wolpertinger 1000)
-    batch: int = 8  # thesis 8 (Wolpertinger 7)
-    learning_starts: int = 8  # transitions in replay before the first update
-    width: float = 1.0  # channel multiplier of the thesis' conv branches (1 = 4/8/16 channels)
-    pool: int = 1  # max-pool the two inputs by this factor first (a CPU budget knob; 1 = thesis)
-    eps_start: float = 1.0  # DQN epsilon-greedy: start, multiplied per update, floor
-    eps_decay: float = 0.999
-    eps_min: float = 0.25
+    density: tuple[int, int] = ranged((40, 30), 1, 10000)  # ray grid (W, H)
+    max_rays: int = ranged(15, 1, 10**6)  # K
+    gamma: float | None = ranged(None, 0, 1)  # DQN 0.99, DDPG 0.975, beta 0.9, beta_ext 0.975, wolpertinger 0.95
+    tau: float | None = ranged(None, 0, 1)  # DQN/DDPG 0.01, beta/beta_ext 0.0025, wolpertinger 0.1
+    lr_critic: float = ranged(1e-3, 0, 10)  # Q-network / critic (Adam)
+    lr_actor: float = ranged(1e-4, 0, 10)  # actor (Adam)
+    memory: int = ranged(4096, 1, 10**7)  # replay capacity (thesis 4096; Wolpertinger 1000)
+    batch: int = ranged(8, 1, 4096)  # thesis 8 (Wolpertinger 7)
+    learning_starts: int = ranged(8, 0, 10**7)  # transitions in replay before the first update
+    width: float = ranged(1.0, 0.01, 64)  # channel multiplier of the thesis' conv branches (1 = 4/8/16 channels)
+    pool: int = ranged(1, 1, 64)  # max-pool the two inputs by this factor first (a CPU budget knob; 1 = thesis)
+    eps_start: float = ranged(1.0, 0, 1)  # DQN epsilon-greedy: start, multiplied per update, floor
+    eps_decay: float = ranged(0.999, 0, 1)
+    eps_min: float = ranged(0.25, 0, 1)
     noise: str = "ou"  # DDPG: "ou" (lidar-gym's mean-reverting form) or "gaussian" (corner collapse)
-    noise_decay_steps: int = 200_000  # exploration scale goes linearly from 1 to 0 over these steps
-    ou_theta: float = 0.7
-    ou_sigma: float = 0.35
-    gauss_sigma: float = 0.35
-    beta_sigma: float | None = None  # Beta planners' parameter noise: simple 2.0, extended 3.0
-    beta_min: float = 0.5  # noisy Beta parameters are clipped to at least this
-    candidates: int = 5  # Wolpertinger: candidate ray sets the critic chooses from
-    per_alpha: float = 1.1  # prioritized replay exponent (lidar-gym 1.1)
-    per_beta: float = 0.0  # importance-sampling exponent (lidar-gym: none)
+    noise_decay_steps: int = ranged(200_000, 1, 10**10)  # exploration scale goes linearly from 1 to 0 over these steps
+    ou_theta: float = ranged(0.7, 0, 100)
+    ou_sigma: float = ranged(0.35, 0, 100)
+    gauss_sigma: float = ranged(0.35, 0, 100)
+    beta_sigma: float | None = ranged(None, 1e-06, 1000)  # Beta planners' parameter noise: simple 2.0, extended 3.0
+    beta_min: float = ranged(0.5, 0, 1000)  # noisy Beta parameters are clipped to at least this
+    candidates: int = ranged(5, 1, 1000)  # Wolpertinger: candidate ray sets the critic chooses from
+    per_alpha: float = ranged(1.1, 0, 10)  # prioritized replay exponent (lidar-gym 1.1)
+    per_beta: float = ranged(0.0, 0, 10)  # importance-sampling exponent (lidar-gym: none)
 
 
 DEFAULTS = {

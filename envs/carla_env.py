@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from envs import ranged
+
 
 class CarlaUnavailable(ConnectionError):
     """No CARLA server answered, or the ``carla`` client package is not installed."""
@@ -32,22 +34,22 @@ class CarlaConfig:
 
     host: str = "localhost"
     """Address of the CARLA server (``CarlaUE4.sh`` listens on port 2000 by default)."""
-    port: int = 2000
+    port: int = ranged(2000, 1, 65535)
     """RPC port of the server; the study ran three servers on 2021/2023/2025."""
-    timeout_s: float = 5.0
+    timeout_s: float = ranged(5.0, 0.01, 3600)
     """Seconds to wait for the server before giving up with :class:`CarlaUnavailable`."""
     task_mode: str = "Lane"
     """gym_carla task; only lane following is wired."""
-    max_episode_steps: int = 250
+    max_episode_steps: int = ranged(250, 1, 1_000_000)
     """gym_carla ``max_time_episode``."""
-    dt: float = 0.025
+    dt: float = ranged(0.025, 0.001, 10)
     """Seconds per synchronous tick (gym_carla ``dt``)."""
-    desired_speed: float = 15.0
+    desired_speed: float = ranged(15.0, 0.01, 100)
     """m/s the speed reward aims at (gym_carla ``desired_speed``)."""
-    obs_size: tuple[int, int] = (160, 100)
+    obs_size: tuple[int, int] = ranged((160, 100), 1, 4096)
     """Pixels of gym_carla's bird-eye/camera images, recorded for the protocol; this adapter
     observes the state vector, so it renders no image."""
-    out_lane_thres: float = 2.0
+    out_lane_thres: float = ranged(2.0, 0.01, 100)
     """Metres off the lane centre that end the episode (gym_carla ``out_lane_thres``)."""
     town: str = "Town03"
     """Map loaded on connect (gym_carla ``town``)."""

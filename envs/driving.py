@@ -23,6 +23,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from envs import ranged
+
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # highway-env imports pygame
 
 LOOKAHEAD_M = (10.0, 20.0, 30.0)
@@ -46,21 +48,21 @@ class HighwayDrivingConfig:
     observation: str = "lane"
     """"lane": the flat state described in the module docstring; "occupancy": highway-env's
     racetrack occupancy grid (presence, on_road; 12 x 12), flattened (slow: ~60 steps/s)."""
-    max_episode_steps: int = 250
+    max_episode_steps: int = ranged(250, 1, 1_000_000)
     """Decisions before truncation (the study's gym_carla ``max_time_episode``)."""
-    simulation_frequency: int = 15
+    simulation_frequency: int = ranged(15, 1, 1000)
     """Physics steps per simulated second (highway-env default)."""
-    policy_frequency: int = 5
+    policy_frequency: int = ranged(5, 1, 1000)
     """Decisions per simulated second; each decision holds for 3 physics steps."""
-    target_speed: float = 10.0
+    target_speed: float = ranged(10.0, 0.01, 100)
     """m/s the speed reward saturates at (the track's speed limit)."""
-    max_speed: float = 15.0
+    max_speed: float = ranged(15.0, 0.01, 100)
     """m/s the ego car cannot exceed (the study's desired speed); it cannot reverse."""
-    speed_weight: float = 0.5
+    speed_weight: float = ranged(0.5, 0, 100)
     """Weight of the progress term on_road * clip(v_along_lane / target_speed, 0, 1) added to
     racetrack's own reward (lane centring, action cost, collision); ignored without throttle,
     where the car cannot stop and the native reward is already the task."""
-    other_vehicles: int = 1
+    other_vehicles: int = ranged(1, 0, 20)
     """highway-env's ``other_vehicles`` (1 places the car ahead)."""
 
     def validate(self) -> "HighwayDrivingConfig":
@@ -71,9 +73,11 @@ class HighwayDrivingConfig:
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps}")
         if self.simulation_frequency % self.policy_frequency:
-            raise ValueError("simulation_frequency must be a multiple of policy_frequency")
+            raise ValueError(f"policy_frequency: {self.policy_frequency} does not divide simulation_frequency "
+                             f"{self.simulation_frequency} (each decision holds a whole number of physics steps)")
         if not 0.0 < self.target_speed <= self.max_speed:
-            raise ValueError("need 0 < target_speed <= max_speed")
+            raise ValueError(f"target_speed: {self.target_speed} is outside the allowed range (0, max_speed = "
+                             f"{self.max_speed}]")
         return self
 
 

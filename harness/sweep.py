@@ -84,11 +84,13 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
                                settings=settings, settings_hash=protocols.settings_hash({"settings": settings}),
                                protocol_sha=proto.sha256, run_dir=str(run_dir.resolve()), device=device,
                                learner=proto.arms[base].learner, derived=var.record(base) if var else None)
-                ar = int(settings["env"].get("action_repeat", 1))
-                steps = agent_steps_for(spec.budget, ar)
                 try:
                     _check_evaluations(spec)
-                    figures = figures or paper.plan_figures(spec)
+                    figures = figures or paper.plan_figures(spec)  # refuses an action repeat out of range
+                    ar = int(settings["env"].get("action_repeat", 1))
+                    if ar < 1:
+                        raise ValueError(f"env.action_repeat: {ar} is outside the allowed range [1, 1000]")
+                    steps = agent_steps_for(spec.budget, ar)
                 except ValueError as e:
                     if var:
                         raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None

@@ -76,6 +76,27 @@ def env_kwargs(spec: RunSpec) -> dict[str, Any]:
     return {k: v for k, v in spec.settings["env"].items() if k not in SUITE_KEYS}
 
 
+def driving_config(spec: RunSpec):
+    """The config class that reads a driving task's env table (HighwayDrivingConfig, or
+    CarlaConfig for ``sim = "carla"``)."""
+    sim = spec.settings["env"].get("sim", "highway")
+    if sim not in ("highway", "carla"):
+        raise ValueError(f"env.sim: {sim!r} is not a driving simulator (one of: highway, carla)")
+    if sim == "carla":
+        from envs.carla_env import CarlaConfig
+
+        return CarlaConfig
+    from envs.driving import HighwayDrivingConfig
+
+    return HighwayDrivingConfig
+
+
+def check_driving_env(spec: RunSpec) -> None:
+    """ValueError (one line: the key, its value and the range) for a driving env table its
+    config refuses: an unknown key, a value of another type, outside its range, or not finite."""
+    config_from(driving_config(spec), env_kwargs(spec)).validate()
+
+
 def make_env_fn(spec: RunSpec):
     """A picklable ``make_env(seed)`` for the run's task."""
     env = spec.settings["env"]
@@ -270,6 +291,8 @@ def _mujoco_dims(env_id: str, full_observation: bool) -> tuple[int, int]:
 def plan_figures(spec: RunSpec) -> dict:
     """What --dry-run shows: critic updates and the replay's memory once full. A CARLA task
     with no server is refused here, so the CLI exits 2 with the adapter's one line."""
+    if suite(spec) == "driving":
+        check_driving_env(spec)
     if suite(spec) == "driving" and spec.settings["env"].get("sim", "highway") == "carla":
         _probe_carla(spec)
     cfg = agent_config(spec)
@@ -287,8 +310,11 @@ def plan_figures(spec: RunSpec) -> dict:
 
 def settings_configs(spec: RunSpec) -> dict:
     """The agent table is a SACConfig (on driving tasks ``utd`` belongs to the trainer's schedule);
-    the env table chooses the env (SUITE_KEYS) or, on driving tasks, is make_driving's keywords."""
-    return {"agent": (SACConfig, frozenset({"utd"}) if suite(spec) == "driving" else frozenset())}
+    the env table chooses the env (SUITE_KEYS) or, on driving tasks, is make_driving's keywords
+    (the fields of :func:`driving_config`)."""
+    if suite(spec) == "driving":
+        return {"agent": (SACConfig, frozenset({"utd"})), "env": driving_config(spec)}
+    return {"agent": (SACConfig, frozenset())}
 
 
 PAPER = Paper("droq", build_trainer, plan_figures, LEARNING_DISABLED, settings_configs=settings_configs)
