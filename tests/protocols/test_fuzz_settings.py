@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 from agents.drqv2 import DrQv2Config
 from agents.sac import SACConfig
 from envs.dmc import DMCConfig
-from harness import sweep
+from harness import settable, sweep
 from harness.runner import execute
 from protocols import variants
 from protocols.settings import RunSettings
@@ -106,10 +106,10 @@ def alarm(seconds: int):
         signal.signal(signal.SIGALRM, old)
 
 
-def dry_run(paper: str, text: str, out: Path) -> tuple[int, str]:
+def dry_run(paper: str, text: str, out: Path, where=("--tier", "ci")) -> tuple[int, str]:
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), alarm(30):
-        code = cli.main([paper, "--tier", "ci", "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(out),
+        code = cli.main([paper, *where, "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(out),
                          "--set", text])
     return code, err.getvalue()
 
@@ -126,6 +126,64 @@ def test_every_setting_plans_or_is_refused_with_one_line(paper, tmp_path):
         section, key, value = kv
         text = f"{section}.{key}={toml(value)}"
         code, err = dry_run(paper, text, tmp_path)
+        assert code in (0, 2), (text, code, err)
+        assert "Traceback" not in err, (text, err)
+        if code == 2:
+            lines = err.strip().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+
+    check()
+
+
+TARGETS = {
+    "droq-driving": ("droq", "nightly", "sac", "racetrack_a1"),
+    "lidar": ("lidar", "ci", "random", "toy"),
+    "drq": ("drq", "ci", "drq", "cartpole_swingup"),
+    "rad": ("rad", "ci", "rad-crop", "cartpole_swingup"),
+}
+"""The other papers' settings surfaces, each on one run: (paper, tier, arm, task). The keys are
+the run's own (``harness.settable``, as ``--show-settings`` lists them), so a field a config
+gains is fuzzed without a change here."""
+
+
+def surface(paper: str, tier: str, arm: str, task: str) -> list[tuple[str, str, object]]:
+    """(section, key, declared range) of every key ``--set`` can change on that run, plus a key no
+    config has in each section."""
+    _, runs = sweep.plan(PAPERS[paper], tier, "/nonexistent", arms=[arm], tasks=[task], seeds=(0,))
+    spec = runs[0].spec
+    configs = [c for c, _ in settable.configs_of(PAPERS[paper], spec).values()]
+    ranges = {}
+    for cls in configs:  # lidar: the env table's keys are LidarTrainerConfig fields too
+        for f in dataclasses.fields(cls):
+            ranges.setdefault(f.name, f.metadata.get("range"))
+    keys = [(s.section, s.key, ranges.get(s.key)) for s in settable.settings_of(PAPERS[paper], spec)]
+    return keys + [(section, "nosuch", None) for section in ("env", "agent")]
+
+
+def test_the_other_surfaces_hold_ranged_keys_of_each_section():
+    """The fuzz below reaches the env and agent tables of every target, ranged keys among them."""
+    for name, target in TARGETS.items():
+        keys = surface(*target)
+        assert {s for s, _, r in keys if r is not None} >= {"agent", "run"}, name
+        assert any(s == "env" for s, k, _ in keys if k != "nosuch"), name
+    assert any(k == "max_episode_steps" and r for s, k, r in surface(*TARGETS["droq-driving"]) if s == "env")
+
+
+FUZZ_OTHER = settings(max_examples=80, deadline=None, derandomize=True, database=None,
+                      suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+@pytest.mark.parametrize("name", sorted(TARGETS))
+def test_every_setting_of_the_other_papers_plans_or_is_refused_with_one_line(name, tmp_path):
+    paper, tier, arm, task = TARGETS[name]
+    keys = surface(paper, tier, arm, task)
+
+    @FUZZ_OTHER
+    @given(st.sampled_from(keys).flatmap(lambda k: st.tuples(st.just(k[0]), st.just(k[1]), values(k[2]))))
+    def check(kv):
+        section, key, value = kv
+        text = f"{section}.{key}={toml(value)}"
+        code, err = dry_run(paper, text, tmp_path, ["--tier", tier, "--arms", arm, "--tasks", task])
         assert code in (0, 2), (text, code, err)
         assert "Traceback" not in err, (text, err)
         if code == 2:

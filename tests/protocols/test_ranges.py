@@ -13,9 +13,13 @@ import pytest
 
 import protocols
 from agents.drqv2 import DrQv2Config
+from agents.lidar_mapper import MapperConfig
+from agents.lidar_planners import PlannerConfig
 from agents.pixel_sac import PixelSACConfig
 from agents.sac import SACConfig
+from envs.carla_env import CarlaConfig
 from envs.dmc import DMCConfig
+from envs.driving import HighwayDrivingConfig
 from harness import sweep
 from harness.configs import check_types, config_from, unranged_fields
 from harness.lidar_trainer import LidarTrainerConfig
@@ -24,7 +28,8 @@ from protocols.settings import RunSettings, RunSettingsError
 from replicate import cli
 from replications import PAPERS
 
-CONFIGS = (RunSettings, SACConfig, DrQv2Config, PixelSACConfig, DMCConfig, LidarTrainerConfig)
+CONFIGS = (RunSettings, SACConfig, DrQv2Config, PixelSACConfig, DMCConfig, LidarTrainerConfig, HighwayDrivingConfig,
+           CarlaConfig, PlannerConfig, MapperConfig)
 
 
 @pytest.mark.parametrize("cls", CONFIGS, ids=lambda c: c.__name__)
@@ -67,6 +72,11 @@ def test_out_of_range_run_settings_are_refused(table, needle):
     (PixelSACConfig, {"alpha_lr": math.inf}, "PixelSACConfig.alpha_lr: inf is not a finite number"),
     (DMCConfig, {"action_repeat": 0}, "DMCConfig.action_repeat: 0 is outside the allowed range [1, 1000]"),
     (LidarTrainerConfig, {"mapper_batch": -1}, "LidarTrainerConfig.mapper_batch: -1 is outside"),
+    (HighwayDrivingConfig, {"max_episode_steps": 0}, "HighwayDrivingConfig.max_episode_steps: 0 is outside the allowed "
+                                                     "range [1, 1e6]"),
+    (HighwayDrivingConfig, {"policy_frequency": 0}, "HighwayDrivingConfig.policy_frequency: 0 is outside"),
+    (HighwayDrivingConfig, {"target_speed": math.inf}, "HighwayDrivingConfig.target_speed: inf is not a finite number"),
+    (CarlaConfig, {"port": 70000}, "CarlaConfig.port: 70000 is outside the allowed range [1, 65535]"),
 ])
 def test_out_of_range_config_values_are_refused(cls, table, needle):
     with pytest.raises(ValueError) as e:
@@ -184,3 +194,27 @@ def test_every_shipped_tier_arm_and_task_is_in_range(paper, tmp_path):
         for arm in proto.arms:
             for task in proto.tasks:
                 RunSettings.of(proto.resolve(tier, arm, task).as_dict())
+
+
+@pytest.mark.parametrize("setting,needle", [
+    ("env.max_episode_steps=0", "HighwayDrivingConfig.max_episode_steps: 0 is outside the allowed range [1, 1e6]"),
+    ("env.policy_frequency=4", "policy_frequency: 4 does not divide simulation_frequency 15"),
+    ("env.target_speed=20", "target_speed: 20 is outside the allowed range (0, max_speed = 15.0]"),
+    ("env.other_vehicles=-1", "HighwayDrivingConfig.other_vehicles: -1 is outside the allowed range [0, 20]"),
+    ("env.nosuch=1", "unknown HighwayDrivingConfig setting(s): nosuch"),
+    ("env.sim=x", "env.sim: 'x' is not a driving simulator (one of: highway, carla)"),
+])
+def test_a_driving_env_setting_out_of_range_exits_2_with_one_line(setting, needle, tmp_path, capsys):
+    """The droq driving tasks' env table is make_driving's keywords: checked as a config on load,
+    not at the first env the collectors build."""
+    code, _, err = run_cli(["droq", "--tier", "nightly", "--tasks", "racetrack_a1", "--arms", "sac", "--dry-run",
+                            "--no-estimate", "--seeds", "0", "--out", str(tmp_path), "--set", setting], capsys)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and needle in err and "Traceback" not in err
+
+
+def test_an_action_repeat_of_zero_is_refused_before_the_plan_divides_by_it(tmp_path, capsys):
+    code, _, err = run_cli(["drq", "--tier", "ci", "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(tmp_path),
+                            "--set", "env.action_repeat=0"], capsys)
+    assert code == 2 and "DMCConfig.action_repeat: 0 is outside the allowed range [1, 1000]" in err, err
+    assert len(err.strip().splitlines()) == 1
