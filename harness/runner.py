@@ -348,6 +348,7 @@ def _execute(spec, build_trainer, quiet, stop: StopFlag, run_dir: Path, state: s
             (run_dir / "done.json").unlink(missing_ok=True)
     except OSError as e:
         return mark_failed(spec, run_dir, records.fault_line(e), quiet)
+    _crash_if_asked()
     loop = None
     try:
         with stop.abortable():
@@ -369,6 +370,19 @@ def _execute(spec, build_trainer, quiet, stop: StopFlag, run_dir: Path, state: s
         raise
     status, reason = loop.train()
     return loop.finish(status, reason)
+
+
+CRASH_VAR = "REPLICATE_TEST_CRASH"
+"""Fault injection (tests): ``abort`` or ``segv`` kills the run's process natively, as a GL stack
+or a driver does, once its lock is held and its manifest written; read here and nowhere else."""
+
+
+def _crash_if_asked() -> None:
+    how = os.environ.get(CRASH_VAR)
+    if how == "abort":
+        os.abort()
+    if how == "segv":
+        os.kill(os.getpid(), signal.SIGSEGV)
 
 
 def mark_failed(spec: RunSpec, run_dir: Path, reason: str, quiet: bool = False) -> str:

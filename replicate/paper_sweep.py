@@ -9,6 +9,7 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
+from replicate import standalone
 from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, check_workers, no_duplicates,
                              parse_seeds, resolve_device)
 from replications import NAMES
@@ -172,7 +173,8 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             print("replicate: not started (--yes starts without asking)", file=sys.stderr)
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
-                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"),
+                             supervise=standalone.supervising())
     try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)

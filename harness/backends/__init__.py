@@ -26,7 +26,7 @@ import logging
 from collections.abc import Callable
 
 from harness.backends.base import BackendOptions, BackendUnavailable, Job, Resources, finished
-from harness.backends.local import run_pool, run_serial
+from harness.backends.local import run_pool, run_serial, run_supervised
 from harness.backends.ray import run_ray
 from harness.backends.slurm import run_slurm
 
@@ -96,7 +96,9 @@ def run_jobs(jobs: list[Job], fn: Callable[[Job], str], backend: str = "local", 
     if len(pending) < len(jobs):
         log.info("skipping %d finished runs, %d to run", len(jobs) - len(pending), len(pending))
     if pending:
-        if backend == "local" and workers == 1:
+        if backend == "local" and workers == 1 and options.supervise:
+            run_supervised(pending, fn, options, done)
+        elif backend == "local" and workers == 1:
             run_serial(pending, fn, options, done)
         elif backend == "local":
             run_pool(pending, fn, workers, options, done)

@@ -55,6 +55,11 @@ class BackendOptions:
     gpus: tuple[str, ...] | None = None
     """Local backend: devices to share among runs (CUDA ids); None reads CUDA_VISIBLE_DEVICES, else
     asks torch how many there are."""
+    supervise: bool = False
+    """Local backend, one worker: each run in a child process that this one supervises, so that a
+    native crash or a kill (SIGABRT, SIGSEGV, the OOM killer's SIGKILL) is recorded as the run's
+    failure, with its signal, and its lock released (``replicate PAPER`` from the command line);
+    False runs them in this process (tests that patch it, the lr=0 control)."""
     interrupt_grace_s: float = 300.0
     """Local and Ray: after Ctrl-C, how long to wait for running runs to write their checkpoint."""
     slurm_folder: str | None = None

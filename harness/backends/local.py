@@ -53,15 +53,25 @@ def _child(fn_bytes: bytes, job_bytes: bytes, threads: int, parent: int,
         limit_threads(threads)
         fn, job = pickle.loads(fn_bytes), pickle.loads(job_bytes)  # imports the run's modules
         status = fn(job)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         # interrupted after its checkpoint, or still starting (unpickling imports its modules, and
-        # a Ctrl-C there must not print a traceback): no status, the parent is stopping
+        # a Ctrl-C there must not print a traceback): no status, the parent is stopping; the run's
+        # own exit line (where it stopped, what it kept) goes to the parent for its exit line
+        if str(e):
+            try:
+                conn.send(INTERRUPTED + str(e))
+            except (OSError, ValueError):
+                pass
         sys.exit(130)
     except Exception:
         traceback.print_exc()
         status = "failed"
     conn.send(status)
     conn.close()
+
+
+INTERRUPTED = "interrupted: "
+"""Prefix of what a worker stopped by a signal sends instead of a status: its exit line."""
 
 
 @dataclass
@@ -73,27 +83,44 @@ class _Worker:
 
 
 def run_pool(jobs: list[Job], fn: Callable[[Job], str], workers: int, options: BackendOptions,
-             done: Callable[[Job, str], None]) -> None:
+             done: Callable[[Job, str], None], pin_gpus: bool = True) -> None:
     """At most ``workers`` runs at once, each in a fresh spawned process (no state leaks between
-    runs, a crash takes down one run only and is retried)."""
-    pool = _Pool(jobs, fn, workers, options, done)
+    runs, a crash takes down one run only and is retried). ``pin_gpus`` False leaves each run the
+    devices this process sees (the supervisor of one run at a time: ``--device cuda:1`` stays)."""
+    pool = _Pool(jobs, fn, workers, options, done, pin_gpus)
     try:
         pool.drain()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         pool.queue.clear()
         _stop_workers(pool.running, pool.reap, done, options.interrupt_grace_s)
+        said = "; ".join(pool.interrupted)
+        if said and not str(e):  # the runs' own exit lines: where each stopped and what it kept
+            raise KeyboardInterrupt(said) from None
         raise
+
+
+def run_supervised(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions,
+                   done: Callable[[Job, str], None]) -> None:
+    """One run after another, each in a child process that this one supervises: a run that dies
+    natively (SIGABRT, SIGSEGV, ...) or is killed (SIGKILL from the OOM killer) is recorded by this
+    process, done.json ``failed`` with the signal and its lock released, instead of taking the
+    sweep (and its record) down with it. Ctrl-C and SIGTERM reach this process, which forwards one
+    SIGINT to the run, waits for its checkpoint and stops (KeyboardInterrupt, with the run's exit
+    line); the run's output is the same as in this process."""
+    run_pool(jobs, fn, 1, options, done, pin_gpus=False)
 
 
 class _Pool:
     """The local pool's state: the queue, the running workers, GPU load and deaths per run."""
 
     def __init__(self, jobs: list[Job], fn: Callable[[Job], str], workers: int,
-                 options: BackendOptions, done: Callable[[Job, str], None]) -> None:
+                 options: BackendOptions, done: Callable[[Job, str], None], pin_gpus: bool = True) -> None:
         self.ctx = multiprocessing.get_context("spawn")
         self.workers, self.options, self.done = workers, options, done
         self.threads = options.threads_per_run or max(1, cores() // workers)
-        wants_gpu = any(job.resources.gpus > 0 for job in jobs)
+        self.interrupted: list[str] = []
+        self.pin_gpus = pin_gpus
+        wants_gpu = pin_gpus and any(job.resources.gpus > 0 for job in jobs)
         self.devices = _local_gpus(options) if wants_gpu else ()
         if wants_gpu and not self.devices:
             log.warning("runs ask for GPUs but none is visible; they run with the environment as is")
@@ -125,7 +152,7 @@ class _Pool:
             env["CUDA_VISIBLE_DEVICES"] = ",".join(gpus)
             for d in gpus:
                 self.load[d] += 1
-        elif job.resources.gpus == 0:
+        elif job.resources.gpus == 0 and self.pin_gpus:
             env["CUDA_VISIBLE_DEVICES"] = ""
         return gpus, env
 
@@ -145,6 +172,9 @@ class _Pool:
         try:
             status = worker.conn.recv()
         except EOFError:  # died before sending: killed, or interrupted
+            status = None
+        if isinstance(status, str) and status.startswith(INTERRUPTED):  # stopped by a signal, checkpointed
+            self.interrupted.append(status[len(INTERRUPTED):])
             status = None
         worker.conn.close()
         for d in worker.gpus:
