@@ -211,6 +211,36 @@ def test_a_native_crash_in_the_pool_is_recorded_failed_with_its_signal_and_its_l
     assert _starts(jobs[0]) == ["start 0"]  # not retried: it would crash again
 
 
+def test_one_supervised_run_at_a_time_records_a_native_crash_and_resumes_after_a_kill(tmp_path: Path) -> None:
+    """--workers 1 from the command line (BackendOptions.supervise): each run in a child this
+    process watches. A native crash is recorded failed with its signal, its lock released, and not
+    retried; a SIGKILL (the OOM killer's) restarts the run, which resumes from its checkpoint."""
+    jobs = _sweep(tmp_path, {"crash": {"steps": 5, "abort_at": 2}, "killed": {"steps": 4, "kill_at": 2},
+                             "fine": {"steps": 3}})
+    results = run_jobs(jobs, toy_run, "local", workers=1, options=BackendOptions(max_retries=3, supervise=True))
+    assert _by_name(results) == {"crash": "failed", "killed": "ok", "fine": "ok"}
+    crash = Path(jobs[0].run_dir)
+    done = json.loads((crash / "done.json").read_text())
+    assert done["status"] == "failed" and "crashed natively (signal SIGABRT)" in done["reason"]
+    assert not (crash / ".lock").exists()
+    assert _starts(jobs[0]) == ["start 0"]  # not retried: it would crash again
+    assert _starts(jobs[1]) == ["start 0", "start 2", "finished"] and _count(jobs[1]) == 4
+    assert _starts(jobs[2]) == ["start 0", "finished"]
+    assert all(json.loads((Path(j.run_dir) / "done.json").read_text())["count"] == j.payload["steps"]
+               for j in jobs[1:])
+
+
+def test_supervised_runs_end_as_runs_in_this_process(tmp_path: Path) -> None:
+    serial_jobs, supervised_jobs = _sweep(tmp_path / "serial", PLAIN), _sweep(tmp_path / "supervised", PLAIN)
+    serial = run_jobs(serial_jobs, toy_run, "local", workers=1)
+    supervised = run_jobs(supervised_jobs, toy_run, "local", workers=1, options=BackendOptions(supervise=True))
+    assert _by_name(serial) == _by_name(supervised) == PLAIN_STATUS
+    for a, b in zip(serial_jobs, supervised_jobs):
+        if serial[a.key] != "failed":  # the toy bug's run never wrote done.json
+            assert _count(a) == _count(b)
+        assert _starts(a) == _starts(b)
+
+
 def _fake_slurm(bin_dir: Path, sbatch: str) -> None:
     """An sbatch of the given body and an srun that does nothing, first on PATH."""
     bin_dir.mkdir()

@@ -605,6 +605,53 @@ def test_slurm_that_cannot_submit_exits_2_with_sbatchs_message_and_runs_nothing_
     assert not list((tmp_path / "runs").rglob("eval.csv")) and not list((tmp_path / "runs").rglob("done.json"))
 
 
+@pytest.mark.parametrize("how,name", [("abort", "SIGABRT"), ("segv", "SIGSEGV")])
+def test_a_run_that_dies_natively_under_the_cli_is_recorded_failed_with_its_signal(how, name, tmp_path):
+    """Before: MUJOCO_GL=glfw on a headless machine aborted the CLI (exit 134) and left manifest.json
+    and .lock files, no done.json (issue 30, item 4). The CLI now runs a --workers 1 run in a child
+    it supervises: exit 1, done.json failed with the signal, every lock released, the report written."""
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--arms", "sac",
+                        "--budget", "1000", "--out", str(tmp_path), "--quiet", "--no-estimate"], cwd=ROOT,
+                       env=dict(ENV, REPLICATE_TEST_CRASH=how), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1, p.stderr
+    no_traceback(p)
+    run = tmp_path / "redq" / "ci" / "sac" / "InvertedPendulum-v5" / "seed_0"
+    done = json.loads((run / "done.json").read_text())
+    assert done["status"] == "failed" and f"crashed natively (signal {name})" in done["reason"], done
+    assert (run / "manifest.json").exists()
+    assert not list(tmp_path.rglob(".lock"))
+    report = json.loads((tmp_path / "redq" / "ci" / "report.json").read_text())
+    assert [r["status"] for r in report["run_list"]] == ["failed"]
+
+
+@pytest.mark.serial  # a signal once the run trains
+def test_ctrl_c_to_a_supervised_cli_run_exits_130_with_the_runs_line_and_the_resume_command(tmp_path):
+    """The supervisor forwards one SIGINT to its run and exits 130 within seconds with the run's
+    own exit line and the command that resumes it; nothing is recorded as finished or failed."""
+    args = ["redq", "--tier", "ci", "--seeds", "0", "--arms", "sac", "--budget", "1000", "--out", str(tmp_path),
+            "--quiet", "--no-estimate"]
+    p = subprocess.Popen([sys.executable, "-m", "replicate", *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    train = tmp_path / "redq" / "ci" / "sac" / "InvertedPendulum-v5" / "seed_0" / "train.csv"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None:
+        if train.exists() and len(train.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1]
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    took = time.monotonic() - t0
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("replicate: redq/ci/sac/InvertedPendulum-v5/seed_0: interrupted at "), err
+    assert last.endswith("resume with: replicate " + " ".join(args)), err
+    assert not (train.parent / "done.json").exists() and not list(tmp_path.rglob(".lock"))
+    assert took < 30, took  # the episode boundary within 1.5 s, the exit, on a loaded machine
+
+
 @pytest.mark.parametrize("gl", ["bogus", "glfw"])
 def test_doctor_refuses_a_gl_backend_that_cannot_render_here_within_seconds(gl, tmp_path):
     """Before: MUJOCO_GL=bogus replicate doctor did not finish within 150 s (issue 30, item 4)."""
