@@ -10,7 +10,9 @@ process (its start time differs from ``pid_started``), never for its age, so a s
 for an hour (Ctrl-Z, a Slurm suspend) stays the owner. On another host, whose pids cannot be
 asked, the heartbeat decides: stale when it is older than ``STALE_S`` (a node that died). A lock
 file that is not a lock's JSON (damaged, or another program's) is refused as unreadable, saying
-so, unless its mtime is older than ``STALE_S``. Taking over goes through a second exclusive file (``.lock.break``), so two processes
+so, unless its mtime is older than ``STALE_S``. A holder whose lock was taken over (it was
+suspended, or its node cut off, past ``STALE_S``) finds out from :func:`check` before its next
+write and stops with one line (:class:`LockLost`). Taking over goes through a second exclusive file (``.lock.break``), so two processes
 that both find the same stale lock cannot both take it. Locks are re-entrant within a process
 (the sweep writes its report under its own lock).
 """
@@ -30,11 +32,19 @@ STALE_S = 300.0
 LOCK_NAME = ".lock"
 
 _held: dict[str, int] = {}
+_mine: dict[str, dict] = {}
+"""The record this process wrote into each lock it holds, to tell a lock taken over from its own."""
 _guard = threading.Lock()
 
 
 class Locked(RuntimeError):
     """Another live process holds the lock; the message is one line naming it."""
+
+
+class LockLost(RuntimeError):
+    """A lock this process held is now another's (a process on another host took it over after
+    this one's heartbeat stopped for over ``STALE_S``: suspended, or cut off): the holder must stop
+    without writing the directory again. The message is one line naming the new holder."""
 
 
 def _describe(info: dict, path: Path) -> str:
@@ -162,8 +172,31 @@ def acquire(directory: Path) -> Path:
         else:
             raise Locked(_describe(_read(path) or {}, path))
         _held[key] = 1
+        _mine[key] = _read(path) or {}
     _start_heartbeat()
     return path
+
+
+def _same(a: dict | None, b: dict) -> bool:
+    return a is not None and all(a.get(k) == b.get(k) for k in ("pid", "host", "started"))
+
+
+def check(path: Path) -> None:
+    """LockLost (one line) when ``path``, a lock this process took, is now another's record or
+    gone; a lock this process does not hold is not judged."""
+    key = str(Path(path).resolve())
+    with _guard:
+        mine = _mine.get(key) if key in _held else None
+    if mine is None:
+        return
+    now = _read(Path(path))
+    if _same(now, mine):
+        return
+    who = (f"pid {now.get('pid')} on {now.get('host')} since {now.get('started')}" if now and _readable(now)
+           else "nobody (the lock file was removed)" if now is None else "an unreadable lock file")
+    raise LockLost(f"{Path(path).parent}: this process (pid {os.getpid()} on {socket.gethostname()}) lost its lock "
+                   f"{path} to {who}: its heartbeat stopped for over {STALE_S:.0f} s (suspended, or cut off from "
+                   "the disk); stopping without writing there again (run the command again once that process is done)")
 
 
 def release(path: Path) -> None:
@@ -174,8 +207,10 @@ def release(path: Path) -> None:
             _held[key] = n - 1
             return
         _held.pop(key, None)
+        mine = _mine.pop(key, None)
     info = _read(path)
-    if info is not None and info.get("pid") == os.getpid() and info.get("host") == socket.gethostname():
+    if info is not None and (_same(info, mine) if mine else
+                             info.get("pid") == os.getpid() and info.get("host") == socket.gethostname()):
         try:
             Path(path).unlink(missing_ok=True)
         except OSError:
@@ -223,8 +258,10 @@ def _heartbeat() -> None:
     while True:
         time.sleep(HEARTBEAT_S)
         with _guard:
-            keys = list(_held)
-        for k in keys:
+            keys = [(k, _mine.get(k)) for k in _held]
+        for k, mine in keys:
+            if mine is not None and not _same(_read(Path(k)), mine):
+                continue  # taken over: never keep another's lock fresh (check() says so to the holder)
             try:
                 os.utime(k)
             except OSError:

@@ -552,6 +552,9 @@ class _RunLoop:
         except OSError as e:
             self.fault = True
             return "failed", records.fault_line(e)
+        except locks.LockLost:  # the directory is another's now: write nothing more, stop the sweep
+            self.close_all()
+            raise
         except Exception as e:  # a crash inside a run must not lose the others' results
             return "failed", f"{type(e).__name__}: {e}"
         return "ok", ""
@@ -622,6 +625,7 @@ class _RunLoop:
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
         self.ls.eval_rows = (self.ls.eval_rows or 0) + 1
         self.progress.end_eval(self.last_eval)
+        self.check_lock()
         self.eval_log.write(self.last_eval)
         if self.live:
             self.live.on_eval(self.last_eval)
@@ -643,6 +647,7 @@ class _RunLoop:
                    fps=(trainer.env_steps - self.last_steps) / dt,
                    updates_per_s=(trainer.updates - self.last_updates) / dt,
                    **trainer.cost)
+        self.check_lock()
         self.train_log.write(row)
         if self.live:
             self.live.on_train_row(row)
@@ -653,8 +658,13 @@ class _RunLoop:
         ls.next_log += self.settings.train_log_every_frames
         self.progress.update(trainer.env_steps)
 
+    def check_lock(self) -> None:
+        """locks.LockLost before a write into a directory another process has taken over."""
+        locks.check(self.run_dir / locks.LOCK_NAME)
+
     def save(self) -> None:
         """Checkpoint (state and the run's identity); signals wait until the write is whole."""
+        self.check_lock()
         with self.stop.deferred():
             self.ls.wall_s = time.time() - self.t_start
             self.ls.mid_episode = not self.trainer.at_episode_boundary
@@ -689,6 +699,11 @@ class _RunLoop:
         done.json without evaluating again) and done.json, written with signals deferred. A signal
         that came during it stops the sweep once the run is recorded."""
         trainer = self.trainer
+        try:
+            self.check_lock()
+        except locks.LockLost:
+            self.close_all()
+            raise
         with self.stop.deferred():
             fresh = self.saved_at != trainer.env_steps or (self.eval_since_save and not self.ls.final_extra)
             only = self.saved_at is None and not self.ckpt_path.exists()  # a run that never had one

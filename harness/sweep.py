@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
-from harness import settable
+from harness import locks, settable
 from harness.backends import Job, Resources, finished, run_jobs
 from harness.paper import Paper
 from harness.progress import SweepProgress
@@ -242,5 +242,6 @@ def run(runs: list[PlannedRun], build_trainer: Callable[[RunSpec], Trainer] | No
 
     def on_done(job, status):
         line.run_done(job.key, status, skipped=job.key in before or status == "skipped")
+        locks.check(Path(job.run_dir).parents[2] / locks.LOCK_NAME)  # the sweep's: still this process's
 
     return run_jobs(jobs, fn, backend=backend, workers=workers, options=options, on_done=on_done)

@@ -134,6 +134,7 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
     from harness import estimate, sweep
     from harness.backends import BackendOptions, BackendUnavailable, check_backend
+    from harness.locks import LockLost
     from harness.live import ENV as LIVE_ENV  # --live
     from harness.runner import RunError
     from protocols import variants
@@ -178,7 +179,7 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
-    except BackendUnavailable as e:
+    except (BackendUnavailable, LockLost) as e:  # LockLost: another host took this sweep's directory over
         raise UsageError(str(e)) from None
 
 

@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+from harness.locks import LockLost
 from harness.backends.base import (NATIVE_CRASHES, BackendOptions, Job, cores, exit_text, limit_threads,
                                    record_death)
 
@@ -34,6 +35,8 @@ def run_serial(jobs: list[Job], fn: Callable[[Job], str], options: BackendOption
     for job in jobs:
         try:
             status = fn(job)
+        except LockLost:
+            raise  # the directory is another process's now: stop the sweep, one line
         except Exception:
             log.exception("run %s raised", job.key)
             status = "failed"
@@ -63,6 +66,8 @@ def _child(fn_bytes: bytes, job_bytes: bytes, threads: int, parent: int,
             except (OSError, ValueError):
                 pass
         sys.exit(130)
+    except LockLost as e:  # the directory is another process's now: the parent stops the sweep
+        status = LOST + str(e)
     except Exception:
         traceback.print_exc()
         status = "failed"
@@ -72,6 +77,8 @@ def _child(fn_bytes: bytes, job_bytes: bytes, threads: int, parent: int,
 
 INTERRUPTED = "interrupted: "
 """Prefix of what a worker stopped by a signal sends instead of a status: its exit line."""
+LOST = "lock lost: "
+"""Prefix of what a worker whose run lost its lock sends instead of a status: LockLost's line."""
 
 
 @dataclass
@@ -90,6 +97,10 @@ def run_pool(jobs: list[Job], fn: Callable[[Job], str], workers: int, options: B
     pool = _Pool(jobs, fn, workers, options, done, pin_gpus)
     try:
         pool.drain()
+    except LockLost:
+        pool.queue.clear()
+        _stop_workers(pool.running, pool.reap, done, options.interrupt_grace_s)
+        raise
     except KeyboardInterrupt as e:
         pool.queue.clear()
         _stop_workers(pool.running, pool.reap, done, options.interrupt_grace_s)
@@ -179,6 +190,8 @@ class _Pool:
         worker.conn.close()
         for d in worker.gpus:
             self.load[d] -= 1
+        if isinstance(status, str) and status.startswith(LOST):
+            raise LockLost(status[len(LOST):])
         return worker.job, status, worker.process.exitcode
 
     def died(self, job: Job, exitcode: int | None) -> None:
