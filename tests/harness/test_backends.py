@@ -40,6 +40,10 @@ def toy_run(job: Job) -> str:
         _write_atomic(ckpt, {"count": count})
         if count >= p.get("raise_at", count + 1):
             raise RuntimeError("toy bug")
+        if count == p.get("lost_at"):  # its directory taken over by another host (harness.locks.check)
+            from harness.locks import LockLost
+
+            raise LockLost(f"{run}: this process lost its lock")
         if count == p.get("abort_at"):  # a native crash, every time (as a GL stack's abort)
             from harness import locks
 
@@ -228,6 +232,20 @@ def test_one_supervised_run_at_a_time_records_a_native_crash_and_resumes_after_a
     assert _starts(jobs[2]) == ["start 0", "finished"]
     assert all(json.loads((Path(j.run_dir) / "done.json").read_text())["count"] == j.payload["steps"]
                for j in jobs[1:])
+
+
+@pytest.mark.parametrize("workers,supervise", [(1, False), (1, True), (2, False)])
+def test_a_run_that_lost_its_lock_stops_the_sweep_with_its_line(workers, supervise, tmp_path: Path) -> None:
+    """LockLost is no failed run to record (the directory is another's): every backend path stops
+    the sweep with it, in this process, in a supervised child and in a pool worker."""
+    jobs = _sweep(tmp_path, {"lost": {"steps": 4, "lost_at": 2}, "later": {"steps": 3}})
+    from harness.locks import LockLost
+
+    with pytest.raises(LockLost, match="lost its lock"):
+        run_jobs(jobs, toy_run, "local", workers=workers, options=BackendOptions(supervise=supervise))
+    assert not (Path(jobs[0].run_dir) / "done.json").exists()
+    if workers == 1:
+        assert not Path(jobs[1].run_dir).exists()  # never started
 
 
 def test_supervised_runs_end_as_runs_in_this_process(tmp_path: Path) -> None:

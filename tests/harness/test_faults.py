@@ -526,6 +526,87 @@ def test_a_live_holder_on_this_host_keeps_its_lock_however_old_its_heartbeat(tmp
         holder.wait()
 
 
+def _taken_by_another_host(lock: Path) -> None:
+    """What a sweep on node-b does to a lock whose heartbeat it found older than STALE_S."""
+    lock.unlink()
+    lock.write_text(json.dumps({"pid": 4242, "host": "node-b", "started": "2026-12-23T18:00:00+0000",
+                                "pid_started": None}))
+
+
+def test_a_holder_whose_lock_another_host_took_says_so_in_one_line_and_leaves_it(tmp_path):
+    """A sweep suspended (or cut off) past STALE_S on one node loses its lock to a sweep on another
+    (issue 30, item 6): once it runs again it must find out, not write on beside the new owner."""
+    d = tmp_path / "tier"
+    path = locks.acquire(d)
+    locks.check(path)  # its own: nothing to say
+    _taken_by_another_host(path)
+    with pytest.raises(locks.LockLost) as e:
+        locks.check(path)
+    line = str(e.value)
+    assert "\n" not in line and "lost its lock" in line and "to pid 4242 on node-b since 2026-12-23T18:00:00" in line
+    locks.release(path)
+    assert json.loads(path.read_text())["host"] == "node-b"  # the new owner's lock stays
+    path.unlink()
+    locks.acquire(d)
+    path.unlink()  # removed under its holder
+    with pytest.raises(locks.LockLost, match="lost its lock .* to nobody"):
+        locks.check(path)
+    locks.release(path)
+
+
+def test_a_run_that_lost_its_lock_mid_run_stops_without_writing_there_again(tmp_path):
+    """The run's lock taken by another host during training: the next write (a train.csv row, an
+    evaluation row, a checkpoint, done.json) raises LockLost instead; nothing more is written."""
+    run = tmp_path / "run"
+
+    def build(spec):
+        trainer = fault_toy.build(spec)
+        step = trainer.step
+
+        def step_then_lose_the_lock():
+            out = step()
+            if trainer.env_steps == 20:
+                _taken_by_another_host(run / ".lock")
+                (run / "lost_at").write_text(json.dumps({n: (run / n).read_bytes().hex() for n in
+                                                         ("eval.csv", "train.csv", "checkpoint.pt")}))
+            return out
+
+        trainer.step = step_then_lose_the_lock
+        return trainer
+
+    with pytest.raises(locks.LockLost, match="lost its lock"):
+        execute(toy_spec(run, BUDGET), build, quiet=True)
+    before = json.loads((run / "lost_at").read_text())
+    assert {n: (run / n).read_bytes().hex() for n in before} == before
+    assert not (run / "done.json").exists()
+    assert json.loads((run / ".lock").read_text())["host"] == "node-b"
+
+
+def test_a_sweep_that_lost_its_lock_to_another_host_stops_with_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    """The sweep's own lock (TIER/.lock) taken over while a run ran: the sweep starts no other run
+    and writes no report there; one line, exit 2."""
+    from harness import sweep
+    from replicate import cli
+
+    ran = []
+
+    def fake_run(build_trainer, job):
+        ran.append(job.key)
+        _taken_by_another_host(tmp_path / "redq" / "ci" / ".lock")
+        return "ok"
+
+    monkeypatch.setattr(sweep, "execute_one", fake_run)
+    code = cli.main(["redq", "--tier", "ci", "--seeds", "0", "1", "--arms", "sac", "--budget", "1000", "--out",
+                     str(tmp_path), "--quiet", "--no-estimate"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("replicate: error: ") and "lost its lock" in last and "to pid 4242 on node-b" in last
+    assert err.count("replicate: error") == 1 and "Traceback" not in err
+    assert len(ran) == 1 and not (tmp_path / "redq" / "ci" / "report.json").exists()
+    assert json.loads((tmp_path / "redq" / "ci" / ".lock").read_text())["host"] == "node-b"
+
+
 def test_a_lock_whose_pid_now_names_another_process_is_stale(tmp_path):
     """The pid is alive but started after the lock's holder did: a reused pid, so the lock is taken."""
     d = tmp_path / "d"
