@@ -18,6 +18,31 @@ def _ray_task(fn: Callable[[Job], str], job: Job) -> str:
     return fn(job)
 
 
+PROBE_TIMEOUT_S = 5.0
+"""Seconds a Ray address's port may take to accept a TCP connection (ray.init itself retries a
+dead address for minutes)."""
+
+
+def _unanswered(address: str | None, timeout_s: float = PROBE_TIMEOUT_S) -> str | None:
+    """Why nothing answers at a ``host:port`` or ``ray://host:port`` address, in a few words;
+    None when its port accepts a connection, or for no address or "auto" (ray.init decides)."""
+    import socket
+
+    if not address or address == "auto":
+        return None
+    hostport = address.split("://", 1)[-1].rsplit("/", 1)[0]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return None  # not host:port: ray.init says what it makes of it
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return None
+    except socket.timeout:
+        return f"nothing answers at {host}:{port} within {timeout_s:g} s"
+    except OSError as e:
+        return f"nothing answers at {host}:{port}: {e.strerror or e}"
+
+
 def run_ray(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions,
              done: Callable[[Job, str], None]) -> None:
     """One Ray task per run, each in a fresh worker process (max_calls=1: no state or GPU memory
@@ -28,6 +53,10 @@ def run_ray(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions,
         raise BackendUnavailable("--backend ray needs ray: pip install 'replicate-rl[ray]'") from None
     started = not ray.is_initialized()
     if started:
+        unanswered = _unanswered(options.ray_address)
+        if unanswered:
+            raise BackendUnavailable(f"--backend ray: cannot join the Ray cluster at {options.ray_address} "
+                                     f"({unanswered})")
         try:
             ray.init(address=options.ray_address)
         except Exception as err:  # ConnectionError, a timeout, a bad address: one line, no run started

@@ -341,5 +341,18 @@ def test_ray_retries_killed_task(tmp_path: Path, ray_cluster: object) -> None:
     assert ray_cluster.is_initialized()  # a cluster the caller started is left running
 
 
+def test_a_ray_address_is_probed_in_seconds_a_live_cluster_answers_a_dead_one_is_named(ray_cluster) -> None:
+    """ray.init on an address where nothing listens retries for minutes (measured: still retrying
+    after 150 s on 127.0.0.1:1); the sweep asks the port first (issue 30, item 3)."""
+    from harness.backends.ray import _unanswered
+
+    live = ray_cluster.get_runtime_context().gcs_address  # a real local cluster's GCS, host:port
+    assert _unanswered(live) is None and _unanswered(f"ray://{live}") is None
+    t0 = time.monotonic()
+    why = _unanswered("127.0.0.1:1", timeout_s=3)
+    assert why is not None and why.startswith("nothing answers at 127.0.0.1:1") and time.monotonic() - t0 < 5
+    assert _unanswered("auto") is None and _unanswered(None) is None
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))

@@ -841,6 +841,21 @@ def test_an_unreachable_ray_cluster_is_exit_2_with_one_line(tmp_path, capsys, mo
     assert "cannot join the Ray cluster at 10.0.0.1:6379 (Could not find any running Ray instance" in last
 
 
+def test_a_ray_address_where_nothing_answers_exits_2_within_seconds_on_the_real_cli(tmp_path):
+    """Before: ray.init retried 127.0.0.1:1 for minutes (a hang; issue 30, item 3)."""
+    pytest.importorskip("ray")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--budget", "1000",
+                        "--out", str(tmp_path), "--quiet", "--no-estimate", "--backend", "ray", "--ray-address",
+                        "127.0.0.1:1"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    last = p.stderr.strip().splitlines()[-1]
+    assert last == ("replicate: error: --backend ray: cannot join the Ray cluster at 127.0.0.1:1 (nothing answers "
+                    "at 127.0.0.1:1: Connection refused)"), p.stderr
+    assert time.monotonic() - t0 < 60 and not list(tmp_path.rglob("eval.csv"))
+
+
 # ------------------------------------------------------------------------------- input
 @pytest.mark.parametrize("args,needle", [
     (["--seeds", "0", "0"], "--seeds: 0 is given twice"),
