@@ -733,6 +733,41 @@ def test_ctrl_c_to_a_supervised_cli_run_exits_130_with_the_runs_line_and_the_res
     assert took < 30, took  # the episode boundary within 1.5 s, the exit, on a loaded machine
 
 
+@pytest.mark.serial  # a signal once the submission is in
+def test_ctrl_c_after_a_slurm_submission_says_the_jobs_stay_queued_and_how_to_cancel_them(tmp_path):
+    """Killing the CLI does not leave Slurm jobs behind unannounced (issue 30, item 3): with a fake
+    sbatch that accepts (job 4242) and a sacct that keeps it pending, Ctrl-C exits 130 naming the
+    ledger of submitted ids and scancel; the jobs are left to finish (the same command waits for
+    them), so scancel is not called."""
+    pytest.importorskip("submitit")
+    bin_dir, calls = tmp_path / "bin", tmp_path / "calls.log"
+    bin_dir.mkdir()
+    for name, body in (("sbatch", f'echo "sbatch $*" >> {calls}; echo "Submitted batch job 4242"'),
+                       ("srun", "exit 0"), ("scancel", f'echo "scancel $*" >> {calls}'),
+                       ("sacct", 'printf "JobID|State|NodeList\n4242|PENDING|None assigned\n4242_0|PENDING|None assigned\n"')):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    env = dict(ENV, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    args = ["redq", "--tier", "ci", "--seeds", "0", "--arms", "sac", "--budget", "1000", "--out", str(tmp_path / "runs"),
+            "--quiet", "--no-estimate", "--backend", "slurm", "--partition", "gpu"]
+    p = subprocess.Popen([sys.executable, "-m", "replicate", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    ledger = tmp_path / "runs" / "redq" / "ci" / ".slurm" / "submitted.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None and not ledger.exists():
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1]
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert "stay queued or running on Slurm" in err and str(ledger) in err and "scancel" in err, err
+    assert "4242" in ledger.read_text()
+    assert err.strip().splitlines()[-1].endswith("resume with: replicate " + " ".join(args)), err
+    assert calls.read_text().count("sbatch ") == 1 and "scancel" not in calls.read_text()
+
+
 @pytest.mark.parametrize("gl", ["bogus", "glfw"])
 def test_doctor_refuses_a_gl_backend_that_cannot_render_here_within_seconds(gl, tmp_path):
     """Before: MUJOCO_GL=bogus replicate doctor did not finish within 150 s (issue 30, item 4)."""
