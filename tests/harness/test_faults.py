@@ -816,6 +816,66 @@ except KeyboardInterrupt:
 """
 
 
+SUPERVISED = """
+import functools, signal, sys
+from dataclasses import asdict
+from replicate.entry import _as_interrupt
+signal.signal(signal.SIGTERM, _as_interrupt)
+from harness.backends import BackendOptions, Job, Resources, run_jobs
+from harness.sweep import execute_one
+from tests.harness import fault_toy
+spec = fault_toy.toy_spec(sys.argv[1], int(sys.argv[2]))
+job = Job("toy/ci/toy/count/seed_0", spec.run_dir, {"spec": asdict(spec), "quiet": True}, Resources(mem_gb=0))
+print("started", flush=True)
+try:
+    print(run_jobs([job], functools.partial(execute_one, fault_toy.build), workers=1,
+                   options=BackendOptions(supervise=True))[job.key], flush=True)
+except KeyboardInterrupt as e:
+    print(f"replicate: {e}", file=sys.stderr)
+    sys.exit(130)
+"""
+
+
+@pytest.mark.serial  # a signal once the run has checkpointed
+@pytest.mark.parametrize("fault", ["sigint_to_the_supervisor", "sigkill_to_the_run"])
+def test_a_supervised_run_stopped_or_killed_resumes_to_the_straight_run(fault, tmp_path, straight):
+    """--workers 1 under the CLI's supervisor (the run in a child): Ctrl-C to the supervisor exits
+    130 with the run's own line, and the same command finishes to the straight run's eval.csv; a run
+    SIGKILLed on every try (the OOM killer) is restarted 3 times from its checkpoint, then recorded
+    failed with the signal, its lock released, and the same command without the fault finishes to
+    the straight run's eval.csv too."""
+    run = tmp_path / "run"
+    faults = {"step_sleep_s": 0.03} if fault == "sigint_to_the_supervisor" else {"kill_at_step": 30}
+    env = dict(ENV, TOY_FAULTS=json.dumps(faults))
+    p = subprocess.Popen([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    if fault == "sigint_to_the_supervisor":
+        deadline = time.monotonic() + 120
+        while not (run / "checkpoint.pt").exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 130, err
+        assert "Traceback" not in err and "replicate: toy/ci/toy/count/seed_0: interrupted at " in err, err
+        assert not (run / "done.json").exists() and not (run / ".lock").exists()
+        p = subprocess.run([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=ENV,
+                           capture_output=True, text=True, timeout=120)
+        out, err = p.stdout, p.stderr
+    else:  # killed at step 30 on every try (the OOM killer on a run too big): restarted, then recorded
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0 and out.strip().splitlines()[-1] == "failed", err
+        assert err.count("worker died (exit -9); restarting it") == 3 and "Traceback" not in err, err
+        done = json.loads((run / "done.json").read_text())
+        assert done["status"] == "failed" and done["reason"] == "its process died 4 times (last: signal SIGKILL)"
+        assert not (run / ".lock").exists()
+        p = subprocess.run([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=ENV,
+                           capture_output=True, text=True, timeout=120)
+        out, err = p.stdout, p.stderr
+    assert p.returncode == 0 and out.strip().splitlines()[-1] == "ok", err
+    assert rows(run) == straight
+
+
 @pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
 def test_sigterm_to_a_local_pool_parent_exits_130_and_its_runs_resume(tmp_path):
     env = dict(ENV, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests" / "harness")]))
