@@ -193,6 +193,40 @@ def test_every_setting_of_the_other_papers_plans_or_is_refused_with_one_line(nam
     check()
 
 
+def arm_file_text(kv) -> str:
+    """An --arm-file holding one change, its value as TOML writes it."""
+    section, key, value = kv
+    return f'name = "fuzz"\n[{section}]\n{key} = {toml(value) if not isinstance(value, str) else repr(value)}\n'
+
+
+GARBAGE = ["", "[agent", "name = 1\n", "[nosuch]\nx = 1\n", "[agent]\nlr = \"fast\"\n", "\x00\xff", "[run]\n[run]\n",
+           "[agent]\nlr = 1e-3\nlr = 2e-3\n", "x = [\n", "[agent.deep]\nlr = 1\n", "agent = 3\n"]
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.one_of(st.sampled_from(KEYS["redq"]).flatmap(
+    lambda k: st.tuples(st.just(k[0]), st.just(k[1]), values(k[2]))).map(arm_file_text).map(str.encode),
+    st.sampled_from(GARBAGE).map(lambda t: t.encode("latin-1")), st.binary(max_size=40)))
+def test_every_arm_file_plans_or_is_refused_with_one_line(data, tmp_path_factory):
+    """--arm-file is the other way in (issue 30, items 1-2): a file of any one change, a file that
+    is not TOML, not UTF-8 or not an arm's tables, plans or exits 2 with one line, never a traceback."""
+    d = tmp_path_factory.mktemp("arm")
+    f = d / "arm.toml"
+    f.write_bytes(data)
+    text = data
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), alarm(30):
+        code = cli.main(["redq", "--tier", "ci", "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(d),
+                         "--arm-file", str(f)])
+    err = err.getvalue()
+    assert code in (0, 2), (text, code, err)
+    assert "Traceback" not in err, (text, err)
+    if code == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+
+
 TOY = {"run": {"seed_frames": 40, "random_steps": 40, "eval_every_frames": 30, "eval_episodes": 1,
                "checkpoint_every_frames": 30, "train_log_every_frames": 30, "replay_size": 1000},
        "agent": {"utd": 1, "batch_size": 8, "hidden": 8, "num_critics": 2}}
