@@ -289,6 +289,12 @@ def rank_test_greater(a: ArrayLike, b: ArrayLike, seed: int = 0) -> float:
         return float(scipy.stats.mannwhitneyu(x, y, alternative="greater", method="exact").pvalue)
     ranks = scipy.stats.rankdata(pooled)
     exact = math.comb(pooled.size, x.size)
+    if min(x.size, y.size) < 2:  # scipy's permutation_test wants two or more a side: enumerate the splits
+        from itertools import combinations
+
+        observed = ranks[: x.size].sum()
+        sums = np.array([ranks[list(c)].sum() for c in combinations(range(pooled.size), x.size)])
+        return float(np.mean(sums >= observed - 1e-9))
     res = scipy.stats.permutation_test(
         (ranks[: x.size], ranks[x.size:]), lambda u, v, axis: np.sum(u, axis=axis), vectorized=True,
         permutation_type="independent", alternative="greater",

@@ -101,6 +101,18 @@ def test_rank_test_is_exact() -> None:
     assert I.rank_test_greater(a, b) == pytest.approx(np.mean([s >= observed - 1e-12 for s in splits]))
 
 
+@pytest.mark.parametrize("a,b", [([1.0], [1.0]), ([1.0], [1.0, 2.0]), ([2.0, 2.0, 1.0], [2.0])])
+def test_rank_test_with_ties_and_one_seed_a_side_is_exact_not_an_error(a, b) -> None:
+    """scipy's permutation_test refuses a side of one value; a derived arm run on one seed beside its
+    base arm's one seed, both returning the same value, made the sweep's report a traceback."""
+    pooled = np.array(a + b)
+    ranks = scipy.stats.rankdata(pooled)
+    observed = ranks[:len(a)].sum()
+    splits = [ranks[list(c)].sum() for c in itertools.combinations(range(len(pooled)), len(a))]
+    assert I.rank_test_greater(a, b) == pytest.approx(np.mean([s >= observed - 1e-12 for s in splits]))
+    assert I.rank_test_greater([1.0], [1.0]) == 1.0
+
+
 def test_welch_test_and_holm() -> None:
     p = I.welch_test_less([1.0, 1.1, 0.9], [2.0, 2.1, 1.9])
     assert p == pytest.approx(scipy.stats.ttest_ind([1.0, 1.1, 0.9], [2.0, 2.1, 1.9], equal_var=False,
