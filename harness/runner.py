@@ -348,6 +348,7 @@ def _execute(spec, build_trainer, quiet, stop: StopFlag, run_dir: Path, state: s
             (run_dir / "done.json").unlink(missing_ok=True)
     except OSError as e:
         return mark_failed(spec, run_dir, records.fault_line(e), quiet)
+    _crash_if_asked()
     loop = None
     try:
         with stop.abortable():
@@ -369,6 +370,19 @@ def _execute(spec, build_trainer, quiet, stop: StopFlag, run_dir: Path, state: s
         raise
     status, reason = loop.train()
     return loop.finish(status, reason)
+
+
+CRASH_VAR = "REPLICATE_TEST_CRASH"
+"""Fault injection (tests): ``abort`` or ``segv`` kills the run's process natively, as a GL stack
+or a driver does, once its lock is held and its manifest written; read here and nowhere else."""
+
+
+def _crash_if_asked() -> None:
+    how = os.environ.get(CRASH_VAR)
+    if how == "abort":
+        os.abort()
+    if how == "segv":
+        os.kill(os.getpid(), signal.SIGSEGV)
 
 
 def mark_failed(spec: RunSpec, run_dir: Path, reason: str, quiet: bool = False) -> str:
@@ -538,6 +552,9 @@ class _RunLoop:
         except OSError as e:
             self.fault = True
             return "failed", records.fault_line(e)
+        except locks.LockLost:  # the directory is another's now: write nothing more, stop the sweep
+            self.close_all()
+            raise
         except Exception as e:  # a crash inside a run must not lose the others' results
             return "failed", f"{type(e).__name__}: {e}"
         return "ok", ""
@@ -610,6 +627,7 @@ class _RunLoop:
                              "updates": trainer.updates, **row, "wall_s": time.time() - self.t_start}
         self.ls.eval_rows = (self.ls.eval_rows or 0) + 1
         self.progress.end_eval(self.last_eval)
+        self.check_lock()
         self.eval_log.write(self.last_eval)
         if self.live:
             self.live.on_eval(self.last_eval)
@@ -631,6 +649,7 @@ class _RunLoop:
                    fps=(trainer.env_steps - self.last_steps) / dt,
                    updates_per_s=(trainer.updates - self.last_updates) / dt,
                    **trainer.cost)
+        self.check_lock()
         self.train_log.write(row)
         if self.live:
             self.live.on_train_row(row)
@@ -641,8 +660,13 @@ class _RunLoop:
         ls.next_log += self.settings.train_log_every_frames
         self.progress.update(trainer.env_steps)
 
+    def check_lock(self) -> None:
+        """locks.LockLost before a write into a directory another process has taken over."""
+        locks.check(self.run_dir / locks.LOCK_NAME)
+
     def save(self) -> None:
         """Checkpoint (state and the run's identity); signals wait until the write is whole."""
+        self.check_lock()
         with self.stop.deferred():
             self.ls.wall_s = time.time() - self.t_start
             self.ls.mid_episode = not self.trainer.at_episode_boundary
@@ -677,6 +701,11 @@ class _RunLoop:
         done.json without evaluating again) and done.json, written with signals deferred. A signal
         that came during it stops the sweep once the run is recorded."""
         trainer = self.trainer
+        try:
+            self.check_lock()
+        except locks.LockLost:
+            self.close_all()
+            raise
         with self.stop.deferred():
             fresh = self.saved_at != trainer.env_steps or (self.eval_since_save and not self.ls.final_extra)
             only = self.saved_at is None and not self.ckpt_path.exists()  # a run that never had one

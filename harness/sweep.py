@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import protocols
-from harness import settable
+from harness import locks, settable
 from harness.backends import Job, Resources, finished, run_jobs
 from harness.paper import Paper
 from harness.progress import SweepProgress
@@ -84,11 +84,13 @@ def plan(paper: Paper, tier: str, out: str, budget: int | None = None, arms: lis
                                settings=settings, settings_hash=protocols.settings_hash({"settings": settings}),
                                protocol_sha=proto.sha256, run_dir=str(run_dir.resolve()), device=device,
                                learner=proto.arms[base].learner, derived=var.record(base) if var else None)
-                ar = int(settings["env"].get("action_repeat", 1))
-                steps = agent_steps_for(spec.budget, ar)
                 try:
                     _check_evaluations(spec)
-                    figures = figures or paper.plan_figures(spec)
+                    figures = figures or paper.plan_figures(spec)  # refuses an action repeat out of range
+                    ar = int(settings["env"].get("action_repeat", 1))
+                    if ar < 1:
+                        raise ValueError(f"env.action_repeat: {ar} is outside the allowed range [1, 1000]")
+                    steps = agent_steps_for(spec.budget, ar)
                 except ValueError as e:
                     if var:
                         raise RunError(f"{'; '.join(var.source)}: {e} (run {spec.key})") from None
@@ -240,5 +242,6 @@ def run(runs: list[PlannedRun], build_trainer: Callable[[RunSpec], Trainer] | No
 
     def on_done(job, status):
         line.run_done(job.key, status, skipped=job.key in before or status == "skipped")
+        locks.check(Path(job.run_dir).parents[2] / locks.LOCK_NAME)  # the sweep's: still this process's
 
     return run_jobs(jobs, fn, backend=backend, workers=workers, options=options, on_done=on_done)

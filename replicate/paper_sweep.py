@@ -9,6 +9,7 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
+from replicate import standalone
 from replicate.usage import (EXIT_FAILED, EXIT_OK, Parser, UsageError, check_out, check_workers, no_duplicates,
                              parse_seeds, resolve_device)
 from replications import NAMES
@@ -136,6 +137,7 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
     from harness import estimate, sweep
     from harness.backends import BackendOptions, BackendUnavailable, check_backend
+    from harness.locks import LockLost
     from harness.live import ENV as LIVE_ENV  # --live
     from harness.runner import RunError
     from protocols import variants
@@ -177,7 +179,8 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
             print("replicate: not started (--yes starts without asking)", file=sys.stderr)
             return EXIT_OK
     options = BackendOptions(partition=a.partition, account=a.account, array_parallelism=a.array_parallelism,
-                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"))
+                             ray_address=a.ray_address, slurm_folder=str(out / paper / a.tier / ".slurm"),
+                             supervise=standalone.supervising())
     if a.video:  # after the estimate (its scratch runs record nothing); the env var reaches every worker process
         from harness.video import ENV as VIDEO_ENV
 
@@ -185,7 +188,7 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     try:  # a backend that is not there, unreachable or refusing the submission is bad input: exit 2
         check_backend(a.backend, options)
         return _sweep(paper, argv, a, runs, tier_dir, workers, options)
-    except BackendUnavailable as e:
+    except (BackendUnavailable, LockLost) as e:  # LockLost: another host took this sweep's directory over
         raise UsageError(str(e)) from None
 
 

@@ -40,6 +40,10 @@ def toy_run(job: Job) -> str:
         _write_atomic(ckpt, {"count": count})
         if count >= p.get("raise_at", count + 1):
             raise RuntimeError("toy bug")
+        if count == p.get("lost_at"):  # its directory taken over by another host (harness.locks.check)
+            from harness.locks import LockLost
+
+            raise LockLost(f"{run}: this process lost its lock")
         if count == p.get("abort_at"):  # a native crash, every time (as a GL stack's abort)
             from harness import locks
 
@@ -211,6 +215,50 @@ def test_a_native_crash_in_the_pool_is_recorded_failed_with_its_signal_and_its_l
     assert _starts(jobs[0]) == ["start 0"]  # not retried: it would crash again
 
 
+def test_one_supervised_run_at_a_time_records_a_native_crash_and_resumes_after_a_kill(tmp_path: Path) -> None:
+    """--workers 1 from the command line (BackendOptions.supervise): each run in a child this
+    process watches. A native crash is recorded failed with its signal, its lock released, and not
+    retried; a SIGKILL (the OOM killer's) restarts the run, which resumes from its checkpoint."""
+    jobs = _sweep(tmp_path, {"crash": {"steps": 5, "abort_at": 2}, "killed": {"steps": 4, "kill_at": 2},
+                             "fine": {"steps": 3}})
+    results = run_jobs(jobs, toy_run, "local", workers=1, options=BackendOptions(max_retries=3, supervise=True))
+    assert _by_name(results) == {"crash": "failed", "killed": "ok", "fine": "ok"}
+    crash = Path(jobs[0].run_dir)
+    done = json.loads((crash / "done.json").read_text())
+    assert done["status"] == "failed" and "crashed natively (signal SIGABRT)" in done["reason"]
+    assert not (crash / ".lock").exists()
+    assert _starts(jobs[0]) == ["start 0"]  # not retried: it would crash again
+    assert _starts(jobs[1]) == ["start 0", "start 2", "finished"] and _count(jobs[1]) == 4
+    assert _starts(jobs[2]) == ["start 0", "finished"]
+    assert all(json.loads((Path(j.run_dir) / "done.json").read_text())["count"] == j.payload["steps"]
+               for j in jobs[1:])
+
+
+@pytest.mark.parametrize("workers,supervise", [(1, False), (1, True), (2, False)])
+def test_a_run_that_lost_its_lock_stops_the_sweep_with_its_line(workers, supervise, tmp_path: Path) -> None:
+    """LockLost is no failed run to record (the directory is another's): every backend path stops
+    the sweep with it, in this process, in a supervised child and in a pool worker."""
+    jobs = _sweep(tmp_path, {"lost": {"steps": 4, "lost_at": 2}, "later": {"steps": 3}})
+    from harness.locks import LockLost
+
+    with pytest.raises(LockLost, match="lost its lock"):
+        run_jobs(jobs, toy_run, "local", workers=workers, options=BackendOptions(supervise=supervise))
+    assert not (Path(jobs[0].run_dir) / "done.json").exists()
+    if workers == 1:
+        assert not Path(jobs[1].run_dir).exists()  # never started
+
+
+def test_supervised_runs_end_as_runs_in_this_process(tmp_path: Path) -> None:
+    serial_jobs, supervised_jobs = _sweep(tmp_path / "serial", PLAIN), _sweep(tmp_path / "supervised", PLAIN)
+    serial = run_jobs(serial_jobs, toy_run, "local", workers=1)
+    supervised = run_jobs(supervised_jobs, toy_run, "local", workers=1, options=BackendOptions(supervise=True))
+    assert _by_name(serial) == _by_name(supervised) == PLAIN_STATUS
+    for a, b in zip(serial_jobs, supervised_jobs):
+        if serial[a.key] != "failed":  # the toy bug's run never wrote done.json
+            assert _count(a) == _count(b)
+        assert _starts(a) == _starts(b)
+
+
 def _fake_slurm(bin_dir: Path, sbatch: str) -> None:
     """An sbatch of the given body and an srun that does nothing, first on PATH."""
     bin_dir.mkdir()
@@ -291,6 +339,19 @@ def test_ray_retries_killed_task(tmp_path: Path, ray_cluster: object) -> None:
     assert _starts(jobs[3]) == ["start 0"]  # fn raised: failed, not retried
     assert _starts(jobs[4]) == ["start 0", "start 2", "finished"]
     assert ray_cluster.is_initialized()  # a cluster the caller started is left running
+
+
+def test_a_ray_address_is_probed_in_seconds_a_live_cluster_answers_a_dead_one_is_named(ray_cluster) -> None:
+    """ray.init on an address where nothing listens retries for minutes (measured: still retrying
+    after 150 s on 127.0.0.1:1); the sweep asks the port first (issue 30, item 3)."""
+    from harness.backends.ray import _unanswered
+
+    live = ray_cluster.get_runtime_context().gcs_address  # a real local cluster's GCS, host:port
+    assert _unanswered(live) is None and _unanswered(f"ray://{live}") is None
+    t0 = time.monotonic()
+    why = _unanswered("127.0.0.1:1", timeout_s=3)
+    assert why is not None and why.startswith("nothing answers at 127.0.0.1:1") and time.monotonic() - t0 < 5
+    assert _unanswered("auto") is None and _unanswered(None) is None
 
 
 if __name__ == "__main__":

@@ -526,6 +526,87 @@ def test_a_live_holder_on_this_host_keeps_its_lock_however_old_its_heartbeat(tmp
         holder.wait()
 
 
+def _taken_by_another_host(lock: Path) -> None:
+    """What a sweep on node-b does to a lock whose heartbeat it found older than STALE_S."""
+    lock.unlink()
+    lock.write_text(json.dumps({"pid": 4242, "host": "node-b", "started": "2026-12-23T18:00:00+0000",
+                                "pid_started": None}))
+
+
+def test_a_holder_whose_lock_another_host_took_says_so_in_one_line_and_leaves_it(tmp_path):
+    """A sweep suspended (or cut off) past STALE_S on one node loses its lock to a sweep on another
+    (issue 30, item 6): once it runs again it must find out, not write on beside the new owner."""
+    d = tmp_path / "tier"
+    path = locks.acquire(d)
+    locks.check(path)  # its own: nothing to say
+    _taken_by_another_host(path)
+    with pytest.raises(locks.LockLost) as e:
+        locks.check(path)
+    line = str(e.value)
+    assert "\n" not in line and "lost its lock" in line and "to pid 4242 on node-b since 2026-12-23T18:00:00" in line
+    locks.release(path)
+    assert json.loads(path.read_text())["host"] == "node-b"  # the new owner's lock stays
+    path.unlink()
+    locks.acquire(d)
+    path.unlink()  # removed under its holder
+    with pytest.raises(locks.LockLost, match="lost its lock .* to nobody"):
+        locks.check(path)
+    locks.release(path)
+
+
+def test_a_run_that_lost_its_lock_mid_run_stops_without_writing_there_again(tmp_path):
+    """The run's lock taken by another host during training: the next write (a train.csv row, an
+    evaluation row, a checkpoint, done.json) raises LockLost instead; nothing more is written."""
+    run = tmp_path / "run"
+
+    def build(spec):
+        trainer = fault_toy.build(spec)
+        step = trainer.step
+
+        def step_then_lose_the_lock():
+            out = step()
+            if trainer.env_steps == 20:
+                _taken_by_another_host(run / ".lock")
+                (run / "lost_at").write_text(json.dumps({n: (run / n).read_bytes().hex() for n in
+                                                         ("eval.csv", "train.csv", "checkpoint.pt")}))
+            return out
+
+        trainer.step = step_then_lose_the_lock
+        return trainer
+
+    with pytest.raises(locks.LockLost, match="lost its lock"):
+        execute(toy_spec(run, BUDGET), build, quiet=True)
+    before = json.loads((run / "lost_at").read_text())
+    assert {n: (run / n).read_bytes().hex() for n in before} == before
+    assert not (run / "done.json").exists()
+    assert json.loads((run / ".lock").read_text())["host"] == "node-b"
+
+
+def test_a_sweep_that_lost_its_lock_to_another_host_stops_with_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    """The sweep's own lock (TIER/.lock) taken over while a run ran: the sweep starts no other run
+    and writes no report there; one line, exit 2."""
+    from harness import sweep
+    from replicate import cli
+
+    ran = []
+
+    def fake_run(build_trainer, job):
+        ran.append(job.key)
+        _taken_by_another_host(tmp_path / "redq" / "ci" / ".lock")
+        return "ok"
+
+    monkeypatch.setattr(sweep, "execute_one", fake_run)
+    code = cli.main(["redq", "--tier", "ci", "--seeds", "0", "1", "--arms", "sac", "--budget", "1000", "--out",
+                     str(tmp_path), "--quiet", "--no-estimate"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("replicate: error: ") and "lost its lock" in last and "to pid 4242 on node-b" in last
+    assert err.count("replicate: error") == 1 and "Traceback" not in err
+    assert len(ran) == 1 and not (tmp_path / "redq" / "ci" / "report.json").exists()
+    assert json.loads((tmp_path / "redq" / "ci" / ".lock").read_text())["host"] == "node-b"
+
+
 def test_a_lock_whose_pid_now_names_another_process_is_stale(tmp_path):
     """The pid is alive but started after the lock's holder did: a reused pid, so the lock is taken."""
     d = tmp_path / "d"
@@ -605,6 +686,88 @@ def test_slurm_that_cannot_submit_exits_2_with_sbatchs_message_and_runs_nothing_
     assert not list((tmp_path / "runs").rglob("eval.csv")) and not list((tmp_path / "runs").rglob("done.json"))
 
 
+@pytest.mark.parametrize("how,name", [("abort", "SIGABRT"), ("segv", "SIGSEGV")])
+def test_a_run_that_dies_natively_under_the_cli_is_recorded_failed_with_its_signal(how, name, tmp_path):
+    """Before: MUJOCO_GL=glfw on a headless machine aborted the CLI (exit 134) and left manifest.json
+    and .lock files, no done.json (issue 30, item 4). The CLI now runs a --workers 1 run in a child
+    it supervises: exit 1, done.json failed with the signal, every lock released, the report written."""
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--arms", "sac",
+                        "--budget", "1000", "--out", str(tmp_path), "--quiet", "--no-estimate"], cwd=ROOT,
+                       env=dict(ENV, REPLICATE_TEST_CRASH=how), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1, p.stderr
+    no_traceback(p)
+    run = tmp_path / "redq" / "ci" / "sac" / "InvertedPendulum-v5" / "seed_0"
+    done = json.loads((run / "done.json").read_text())
+    assert done["status"] == "failed" and f"crashed natively (signal {name})" in done["reason"], done
+    assert (run / "manifest.json").exists()
+    assert not list(tmp_path.rglob(".lock"))
+    report = json.loads((tmp_path / "redq" / "ci" / "report.json").read_text())
+    assert [r["status"] for r in report["run_list"]] == ["failed"]
+
+
+@pytest.mark.serial  # a signal once the run trains
+def test_ctrl_c_to_a_supervised_cli_run_exits_130_with_the_runs_line_and_the_resume_command(tmp_path):
+    """The supervisor forwards one SIGINT to its run and exits 130 within seconds with the run's
+    own exit line and the command that resumes it; nothing is recorded as finished or failed."""
+    args = ["redq", "--tier", "ci", "--seeds", "0", "--arms", "sac", "--budget", "1000", "--out", str(tmp_path),
+            "--quiet", "--no-estimate"]
+    p = subprocess.Popen([sys.executable, "-m", "replicate", *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    train = tmp_path / "redq" / "ci" / "sac" / "InvertedPendulum-v5" / "seed_0" / "train.csv"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None:
+        if train.exists() and len(train.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1]
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    took = time.monotonic() - t0
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("replicate: redq/ci/sac/InvertedPendulum-v5/seed_0: interrupted at "), err
+    assert last.endswith("resume with: replicate " + " ".join(args)), err
+    assert not (train.parent / "done.json").exists() and not list(tmp_path.rglob(".lock"))
+    assert took < 30, took  # the episode boundary within 1.5 s, the exit, on a loaded machine
+
+
+@pytest.mark.serial  # a signal once the submission is in
+def test_ctrl_c_after_a_slurm_submission_says_the_jobs_stay_queued_and_how_to_cancel_them(tmp_path):
+    """Killing the CLI does not leave Slurm jobs behind unannounced (issue 30, item 3): with a fake
+    sbatch that accepts (job 4242) and a sacct that keeps it pending, Ctrl-C exits 130 naming the
+    ledger of submitted ids and scancel; the jobs are left to finish (the same command waits for
+    them), so scancel is not called."""
+    pytest.importorskip("submitit")
+    bin_dir, calls = tmp_path / "bin", tmp_path / "calls.log"
+    bin_dir.mkdir()
+    for name, body in (("sbatch", f'echo "sbatch $*" >> {calls}; echo "Submitted batch job 4242"'),
+                       ("srun", "exit 0"), ("scancel", f'echo "scancel $*" >> {calls}'),
+                       ("sacct", 'printf "JobID|State|NodeList\n4242|PENDING|None assigned\n4242_0|PENDING|None assigned\n"')):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    env = dict(ENV, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    args = ["redq", "--tier", "ci", "--seeds", "0", "--arms", "sac", "--budget", "1000", "--out", str(tmp_path / "runs"),
+            "--quiet", "--no-estimate", "--backend", "slurm", "--partition", "gpu"]
+    p = subprocess.Popen([sys.executable, "-m", "replicate", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    ledger = tmp_path / "runs" / "redq" / "ci" / ".slurm" / "submitted.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None and not ledger.exists():
+        time.sleep(0.2)
+    assert p.poll() is None, p.communicate()[1]
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert "stay queued or running on Slurm" in err and str(ledger) in err and "scancel" in err, err
+    assert "4242" in ledger.read_text()
+    assert err.strip().splitlines()[-1].endswith("resume with: replicate " + " ".join(args)), err
+    assert calls.read_text().count("sbatch ") == 1 and "scancel" not in calls.read_text()
+
+
 @pytest.mark.parametrize("gl", ["bogus", "glfw"])
 def test_doctor_refuses_a_gl_backend_that_cannot_render_here_within_seconds(gl, tmp_path):
     """Before: MUJOCO_GL=bogus replicate doctor did not finish within 150 s (issue 30, item 4)."""
@@ -651,6 +814,66 @@ except KeyboardInterrupt:
     print("interrupted", file=sys.stderr)
     sys.exit(130)
 """
+
+
+SUPERVISED = """
+import functools, signal, sys
+from dataclasses import asdict
+from replicate.entry import _as_interrupt
+signal.signal(signal.SIGTERM, _as_interrupt)
+from harness.backends import BackendOptions, Job, Resources, run_jobs
+from harness.sweep import execute_one
+from tests.harness import fault_toy
+spec = fault_toy.toy_spec(sys.argv[1], int(sys.argv[2]))
+job = Job("toy/ci/toy/count/seed_0", spec.run_dir, {"spec": asdict(spec), "quiet": True}, Resources(mem_gb=0))
+print("started", flush=True)
+try:
+    print(run_jobs([job], functools.partial(execute_one, fault_toy.build), workers=1,
+                   options=BackendOptions(supervise=True))[job.key], flush=True)
+except KeyboardInterrupt as e:
+    print(f"replicate: {e}", file=sys.stderr)
+    sys.exit(130)
+"""
+
+
+@pytest.mark.serial  # a signal once the run has checkpointed
+@pytest.mark.parametrize("fault", ["sigint_to_the_supervisor", "sigkill_to_the_run"])
+def test_a_supervised_run_stopped_or_killed_resumes_to_the_straight_run(fault, tmp_path, straight):
+    """--workers 1 under the CLI's supervisor (the run in a child): Ctrl-C to the supervisor exits
+    130 with the run's own line, and the same command finishes to the straight run's eval.csv; a run
+    SIGKILLed on every try (the OOM killer) is restarted 3 times from its checkpoint, then recorded
+    failed with the signal, its lock released, and the same command without the fault finishes to
+    the straight run's eval.csv too."""
+    run = tmp_path / "run"
+    faults = {"step_sleep_s": 0.03} if fault == "sigint_to_the_supervisor" else {"kill_at_step": 30}
+    env = dict(ENV, TOY_FAULTS=json.dumps(faults))
+    p = subprocess.Popen([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    if fault == "sigint_to_the_supervisor":
+        deadline = time.monotonic() + 120
+        while not (run / "checkpoint.pt").exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 130, err
+        assert "Traceback" not in err and "replicate: toy/ci/toy/count/seed_0: interrupted at " in err, err
+        assert not (run / "done.json").exists() and not (run / ".lock").exists()
+        p = subprocess.run([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=ENV,
+                           capture_output=True, text=True, timeout=120)
+        out, err = p.stdout, p.stderr
+    else:  # killed at step 30 on every try (the OOM killer on a run too big): restarted, then recorded
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0 and out.strip().splitlines()[-1] == "failed", err
+        assert err.count("worker died (exit -9); restarting it") == 3 and "Traceback" not in err, err
+        done = json.loads((run / "done.json").read_text())
+        assert done["status"] == "failed" and done["reason"] == "its process died 4 times (last: signal SIGKILL)"
+        assert not (run / ".lock").exists()
+        p = subprocess.run([sys.executable, "-c", SUPERVISED, str(run), str(BUDGET)], cwd=ROOT, env=ENV,
+                           capture_output=True, text=True, timeout=120)
+        out, err = p.stdout, p.stderr
+    assert p.returncode == 0 and out.strip().splitlines()[-1] == "ok", err
+    assert rows(run) == straight
 
 
 @pytest.mark.serial  # a signal 0.3 s into start-up: a loaded machine moves where it lands
@@ -711,6 +934,21 @@ def test_an_unreachable_ray_cluster_is_exit_2_with_one_line(tmp_path, capsys, mo
     last = err.strip().splitlines()[-1]
     assert code == 2 and err.count("replicate: error") == 1 and "Traceback" not in err, err
     assert "cannot join the Ray cluster at 10.0.0.1:6379 (Could not find any running Ray instance" in last
+
+
+def test_a_ray_address_where_nothing_answers_exits_2_within_seconds_on_the_real_cli(tmp_path):
+    """Before: ray.init retried 127.0.0.1:1 for minutes (a hang; issue 30, item 3)."""
+    pytest.importorskip("ray")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "replicate", "redq", "--tier", "ci", "--seeds", "0", "--budget", "1000",
+                        "--out", str(tmp_path), "--quiet", "--no-estimate", "--backend", "ray", "--ray-address",
+                        "127.0.0.1:1"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    no_traceback(p)
+    last = p.stderr.strip().splitlines()[-1]
+    assert last == ("replicate: error: --backend ray: cannot join the Ray cluster at 127.0.0.1:1 (nothing answers "
+                    "at 127.0.0.1:1: Connection refused)"), p.stderr
+    assert time.monotonic() - t0 < 60 and not list(tmp_path.rglob("eval.csv"))
 
 
 # ------------------------------------------------------------------------------- input
