@@ -53,6 +53,11 @@ class DrQv2Config:
     """Run the encoder and heads under bf16 autocast (CPU AMX / GPU); fp32 otherwise."""
     device: str = "cpu"
 
+    @property
+    def update_rate(self) -> tuple[int, int]:
+        """(gradient steps per ``update`` call, agent steps between calls)."""
+        return 1, self.update_every_steps
+
 
 def network_bytes(cfg: DrQv2Config, obs_shape: tuple[int, ...], action_dim: int) -> int:
     """Memory encoder, actor, twin critic (and its target) take while training, without building

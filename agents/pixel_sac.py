@@ -91,6 +91,11 @@ class PixelSACConfig:
     """Run encoder and heads under bf16 autocast (CPU AMX / GPU); fp32 otherwise."""
     device: str = "cpu"
 
+    @property
+    def update_rate(self) -> tuple[int, int]:
+        """(gradient steps per ``update`` call, agent steps between calls)."""
+        return 1, self.update_every_steps
+
     def validate(self) -> "PixelSACConfig":
         if self.num_target_augs < 1 or self.num_q_augs < 1:
             raise ValueError(f"K and M must be >= 1, got K={self.num_target_augs}, M={self.num_q_augs}")

@@ -134,6 +134,11 @@ class SACConfig:
     """Run the actor's and critics' matmuls under bf16 autocast (CPU AMX, GPU tensor cores); the
     networks' outputs, targets, losses and optimizer state stay fp32. Off: the papers' fp32."""
 
+    @property
+    def update_rate(self) -> tuple[int, int]:
+        """(gradient steps per ``update`` call, agent steps between calls): G every step."""
+        return self.utd, 1
+
     def validate(self) -> "SACConfig":
         if self.num_min < 1:
             raise ValueError(f"num_min (M) must be >= 1, got {self.num_min}")
@@ -354,15 +359,17 @@ class SACAgent:
 
     # -- learning ------------------------------------------------------------------------------
 
-    def update(self, sampler: Sampler, agent_steps: int) -> dict[str, float]:
-        """G critic updates, each with a fresh target subset and a Polyak step; the actor and
-        temperature at the last of them (and every ``policy_delay``-th), on that update's batch,
-        before or after its critic step (``cfg.actor_update_order``)."""
+    def update(self, sampler: Sampler, agent_steps: int, utd: int | None = None) -> dict[str, float]:
+        """G critic updates (``utd``, where a trainer's UTD schedule gives it, else ``cfg.utd``),
+        each with a fresh target subset and a Polyak step; the actor and temperature at the last
+        of them (and every ``policy_delay``-th), on that update's batch, before or after its
+        critic step (``cfg.actor_update_order``)."""
         cfg, metrics = self.cfg, {}
+        n = cfg.utd if utd is None else utd
         before = cfg.actor_update_order == "before_critic_step"
-        for g in range(cfg.utd):
+        for g in range(n):
             batch = sampler.sample(cfg.batch_size)
-            with_actor = g == cfg.utd - 1 or (cfg.policy_delay is not None and (g + 1) % cfg.policy_delay == 0)
+            with_actor = g == n - 1 or (cfg.policy_delay is not None and (g + 1) % cfg.policy_delay == 0)
             metrics.update(self.critic_gradient(batch))
             if with_actor and before:
                 metrics.update(self.update_actor_and_alpha(batch))

@@ -43,37 +43,10 @@ import numpy as np
 from harness.evaluation import run_episodes
 from harness.seeding import seed_stream
 from harness.trainer import Trainer
+from harness.utd import collection_updates, utd_at, validate_schedule  # noqa: F401  (utd_at: tests' name)
 
 # torch, the replay and the off-policy helpers are imported where the learner uses them: a
 # spawned collector imports this module, and should load only what its env and policy need.
-
-# ---------------------------------------------------------------------------------------------
-# Dynamic update-to-data schedule (the study's proposal, its section 5.3).
-
-
-def validate_schedule(schedule: Sequence[tuple[int, int]]) -> tuple[tuple[int, int], ...]:
-    """A schedule is ((env_steps_from, utd), ...): starts at 0, strictly increasing, utd >= 0."""
-    sched = tuple((int(s), int(u)) for s, u in schedule)
-    if not sched or sched[0][0] != 0:
-        raise ValueError(f"a UTD schedule must start at env step 0, got {schedule!r}")
-    for (s0, _), (s1, _) in zip(sched, sched[1:]):
-        if s1 <= s0:
-            raise ValueError(f"UTD schedule steps must increase strictly, got {schedule!r}")
-    if any(u < 0 for _, u in sched):
-        raise ValueError(f"UTD values must be >= 0, got {schedule!r}")
-    return sched
-
-
-def utd_at(env_steps: int, schedule: Sequence[tuple[int, int]]) -> int:
-    """Updates per collection round once ``env_steps`` env steps are collected: the utd of the
-    last entry whose ``env_steps_from`` is <= env_steps (e.g. [(0, 20), (50_000, 1)])."""
-    utd = 0
-    for start, u in validate_schedule(schedule):
-        if env_steps < start:
-            break
-        utd = u
-    return utd
-
 
 # ---------------------------------------------------------------------------------------------
 # Messages and checks.
@@ -425,6 +398,50 @@ class ParallelCollectorTrainer(Trainer):
         self._lag_sum = 0.0
         self._need_broadcast = False
         self.cost = {"collect_s": 0.0, "update_s": 0.0, "broadcast_s": 0.0, "eval_s": 0.0}
+
+    # -- assembly --------------------------------------------------------------------------------
+
+    @staticmethod
+    def utd_schedule(parts: Any) -> tuple[tuple[int, int], ...]:
+        """The trainer's UTD: ``run.utd_schedule``, else the agent table's ``utd`` from the start
+        (``agent.update`` calls per round of ``a`` transitions)."""
+        return parts.utd_schedule or ((0, int(parts.spec.settings["agent"].get("utd", 1))),)
+
+    @classmethod
+    def collector_config(cls, parts: Any) -> CollectorConfig:
+        """The run table's collection settings, with the trainer's UTD schedule."""
+        run = parts.run
+        return CollectorConfig(num_collectors=run.num_collectors, utd_schedule=cls.utd_schedule(parts),
+                               warmup_steps=run.seed_frames, replay_capacity=run.replay_size,
+                               eval_episodes=run.eval_episodes, discount=run.discount).validate()
+
+    @classmethod
+    def collector_policy(cls, parts: Any) -> tuple[Callable[[int], Policy], Callable[[Any], dict] | None]:
+        """``(make_policy(collector), policy_state(agent))`` for the collectors (a paper's subclass)."""
+        raise NotImplementedError
+
+    @classmethod
+    def assemble(cls, parts: Any) -> "ParallelCollectorTrainer":
+        agent = parts.agent()
+        make_policy, policy_state = cls.collector_policy(parts)
+        return cls(agent, parts.make_env, make_policy, cls.collector_config(parts), parts.spec.seed,
+                   policy_state=policy_state, replay_device=parts.replay_device)
+
+    @classmethod
+    def plan(cls, parts: Any) -> dict[str, Any]:
+        """Updates: a round of the ``a`` collectors ends at env steps a, 2a, ..., up to the first at
+        or past the budget, and takes the utd in force there (from the warm-up on); the replay's
+        memory once full; the networks'."""
+        from agents.replay import ReplayConfig, replay_bytes
+
+        run, dims = parts.run, parts.plan_dims
+        updates = collection_updates(parts.spec.budget, run.seed_frames, run.num_collectors, cls.utd_schedule(parts))
+        out = {"updates": updates, "replay_bytes": replay_bytes(ReplayConfig(
+            capacity=run.replay_size, obs_shape=dims.obs_shape, action_dim=dims.action_dim))}
+        network = parts.network_bytes(dims)
+        if network is not None:
+            out["network_bytes"] = network
+        return out
 
     # -- collection ----------------------------------------------------------------------------
 

@@ -148,6 +148,30 @@ class LidarTrainer(Trainer):
         self._buf_gt: list[np.ndarray] = []
 
     # --- training ------------------------------------------------------------------------------
+    @classmethod
+    def assemble(cls, parts) -> "LidarTrainer":
+        """The paper's config is the trainer's whole config (``Paper.agent_config``): the trainer
+        makes its own drives, envs, mapper and planner."""
+        return cls(parts.agent_config)
+
+    @classmethod
+    def plan(cls, parts) -> dict:
+        """Mapper updates and the planner replay's memory once full (per transition: two int8
+        count grids and two float16 reconstructions of the cutout)."""
+        cfg, budget = parts.agent_config, parts.spec.budget
+        voxels = 1
+        for n in SPECS[cfg.env].cutout:
+            voxels *= n
+        learned = cfg.planner not in ("random", "greedy")
+        replay = min(cfg.memory, budget) * voxels * 6 if learned else 0
+        updates = budget // cfg.mapper_batch * cfg.mapper_updates_per_batch
+        return {"updates": updates, "mapper_updates": updates, "replay_bytes": replay}
+
+    def trains_anything(self, budget: int) -> bool:
+        """Whether the mapper can move (at lr 0 Adam's step is exactly 0) or the planner learns;
+        the validation drive and its rays are seeded by the evaluation."""
+        return self.cfg.mapper_lr != 0 or self.planner.trainable
+
     def _reset_episode(self) -> None:
         obs, info = self.env.reset(seed=self._env_seed if self._first_reset else None)
         self._first_reset = False

@@ -9,24 +9,31 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from agents.replay import Replay, ReplayConfig
+from agents.replay import Replay, ReplayConfig, replay_bytes
 from protocols.settings import RunSettings
+from harness.costs import cost_figures
 from harness.evaluation import run_episodes
 from harness.seeding import seed_stream
 from harness.trainer import Diverged, Trainer
-
+from harness.utd import planned_updates, utd_at
 Q_EXPLODED = 1e6
 
 
 class OffPolicyTrainer(Trainer):
+    """``utd_schedule`` (``((env_steps_from, utd), ...)``, None: the agent's own UTD) gives the
+    agent's critic steps per ``update`` call by env step (0: no update), and a ``utd`` column;
+    ``report_cost`` puts the run's cost figures (harness/costs.py) in done.json."""
+
     def __init__(self, make_env: Callable[[int], object], agent, replay_cfg: ReplayConfig, run: RunSettings,
-                 seed: int, replay_device: str = "cpu") -> None:
+                 seed: int, replay_device: str = "cpu", utd_schedule: tuple[tuple[int, int], ...] | None = None,
+                 report_cost: bool = False) -> None:
         self.make_env = make_env
+        self.utd_schedule, self.report_cost = utd_schedule, report_cost
         self.seed = seed
         self.env = make_env(seed_stream(seed, "train_env"))
         self._eval_env = None
@@ -49,6 +56,34 @@ class OffPolicyTrainer(Trainer):
         self.last_episode_return = float("nan")
         self.cost = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
 
+    @classmethod
+    def assemble(cls, parts) -> "OffPolicyTrainer":
+        dims = parts.dims
+        return cls(parts.make_env, parts.agent(), parts.replay(dims), parts.run, parts.spec.seed,
+                   parts.replay_device, parts.utd_schedule, parts.paper.report_cost)
+
+    @classmethod
+    def plan(cls, parts) -> dict[str, Any]:
+        """Gradient updates from the agent's update rate (``config.update_rate``: steps per call,
+        agent steps between calls) or the run's UTD schedule, after the seed frames; the replay's
+        memory once full; the networks'."""
+        cfg, dims, spec = parts.agent_config, parts.plan_dims, parts.spec
+        out = {"updates": planned_updates(spec.budget, parts.run.seed_frames, dims.action_repeat,
+                                          cfg.update_rate, parts.utd_schedule),
+               "replay_bytes": replay_bytes(parts.replay(dims))}
+        network = parts.network_bytes(dims)
+        if network is not None:
+            out["network_bytes"] = network
+        return out
+
+    def trains_anything(self, budget: int) -> bool:
+        """No gradient step before ``budget`` (the seed phase is the whole run): collection alone
+        never changes an evaluation, which runs on its own env and streams."""
+        return self.seed_frames < budget
+
+    def final_figures(self) -> dict[str, Any]:
+        return cost_figures(self, self.agent) if self.report_cost else {}
+
     @property
     def at_episode_boundary(self) -> bool:
         return self._obs is None
@@ -63,7 +98,11 @@ class OffPolicyTrainer(Trainer):
         return self.agent_steps < self.random_steps
 
     def _update(self, metrics: dict[str, float], agent_steps: int) -> dict[str, float]:
-        out = self.agent.update(self.replay, agent_steps)
+        if self.utd_schedule is None:
+            out = self.agent.update(self.replay, agent_steps)
+        else:
+            g = utd_at(agent_steps * self.action_repeat, self.utd_schedule)
+            out = {"utd": 0.0} if g == 0 else {**self.agent.update(self.replay, agent_steps, utd=g), "utd": float(g)}
         self.updates = int(self.agent.updates)
         check_finite(out)
         return {**metrics, **out}

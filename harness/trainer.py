@@ -13,9 +13,8 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-
 class Trainer:
-    """Base of every paper's trainer; subclasses implement the five methods that raise."""
+    """Base of every paper's trainer; subclasses implement the methods that raise."""
 
     env_steps: int = 0
     """Physics/control steps taken in training (frames, before action repeat)."""
@@ -30,6 +29,24 @@ class Trainer:
     cost: Mapping[str, float] = MappingProxyType({})
     """Seconds spent so far by part (``collect_s``, ``update_s``, ``eval_s``, ...): train.csv
     columns and done.json's ``cost``."""
+
+    @classmethod
+    def assemble(cls, parts) -> "Trainer":
+        """One run's trainer from its parts (``harness.paper.Parts``: the run settings, the env
+        factory and its probed sizes, the agent, the replay, its device, the UTD schedule)."""
+        raise NotImplementedError
+
+    @classmethod
+    def plan(cls, parts) -> dict[str, Any]:
+        """What a run will cost, before it is built: at least ``updates`` and ``replay_bytes``
+        (and ``network_bytes`` where known); ValueError refuses the run."""
+        raise NotImplementedError
+
+    def trains_anything(self, budget: int) -> bool:
+        """Whether training up to ``budget`` env steps can change an evaluation. False lets the
+        lr=0 control evaluate without training (``replicate.lr0_control``); the default,
+        True, is always safe."""
+        return True
 
     @property
     def at_episode_boundary(self) -> bool:

@@ -27,8 +27,6 @@ import protocols
 from protocols.settings import RunSettings
 from harness import runner, sweep
 from replications import PAPERS, build_trainer
-from harness.lidar_trainer import LidarTrainer
-from harness.offpolicy import OffPolicyTrainer
 from reports import report as rep
 
 
@@ -135,16 +133,11 @@ def evaluate_one(job) -> str:
 
 def _runs_evaluations_only(spec) -> bool:
     """Whether a control run may skip training because nothing training does can change an
-    evaluation: an off-policy trainer with no gradient step before the budget, or the lidar trainer
-    with its mapper at lr 0 (Adam's step is the learning rate times its direction, exactly 0) and
-    a planner that does not learn, whose validation drive and rays are seeded by the evaluation."""
+    evaluation (``Trainer.trains_anything``: an off-policy trainer with no gradient step before the
+    budget; the lidar trainer with its mapper at lr 0 and a planner that does not learn)."""
     trainer = build_trainer(spec)
     try:
-        if isinstance(trainer, OffPolicyTrainer):
-            return RunSettings.of(spec.settings).seed_frames >= spec.budget
-        if isinstance(trainer, LidarTrainer):
-            return trainer.cfg.mapper_lr == 0 and not trainer.planner.trainable
-        return False
+        return not trainer.trains_anything(spec.budget)
     finally:
         trainer.close()
 

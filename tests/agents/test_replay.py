@@ -162,7 +162,9 @@ def test_drqv2_replay_holds_the_official_million_transitions(task, episode_slots
     settings = proto.resolve("paper", "drqv2", task).as_dict()
     spec = RunSpec(paper="drqv2", tier="paper", arm="drqv2", task=task, seed=0, budget=proto.budget("paper", task),
                    settings=settings, settings_hash="x", protocol_sha=proto.sha256, run_dir="/tmp/unused")
-    cfg = drqv2.replay_config(spec, drqv2.env_config(spec))
+    from harness.paper import Parts
+
+    cfg = Parts(drqv2.PAPER, spec).replay(drqv2.PAPER.plan_dims(spec))
     assert cfg.capacity == 1_000_000 + episode_slots + 2 and cfg.n_step == 3 and not cfg.short_tails
     settings["run"]["replay_short_tails"] = True
-    assert drqv2.replay_config(spec, drqv2.env_config(spec)).short_tails
+    assert Parts(drqv2.PAPER, spec).replay(drqv2.PAPER.plan_dims(spec)).short_tails

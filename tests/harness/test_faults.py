@@ -737,12 +737,11 @@ def test_a_non_utf8_out_is_refused(capsys):
 
 
 def _count_plan_figures(monkeypatch) -> list:
-    """The specs redq's plan_figures is asked about (it builds an env for each)."""
+    """The specs redq's plan_figures is asked about (its plan-time check runs once a call)."""
     from replications import PAPERS
 
     calls, paper = [], PAPERS["redq"]
-    monkeypatch.setitem(PAPERS, "redq", replace(paper, plan_figures=lambda spec: calls.append(spec.key)
-                                                or paper.plan_figures(spec)))
+    monkeypatch.setitem(PAPERS, "redq", replace(paper, refuse=lambda spec: calls.append(spec.key)))
     return calls
 
 

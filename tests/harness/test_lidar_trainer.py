@@ -78,7 +78,7 @@ def test_config_rejects_unknown_keys_and_planners(cache):
 
 def test_protocol_resolves_into_a_trainer(cache):
     import protocols
-    from replications.lidar import build_trainer, plan_figures
+    from replications.lidar import PAPER
     from harness.runner import RunSpec
 
     proto = protocols.load(protocols.PROTOCOL_DIR / "lidar.toml")
@@ -92,8 +92,8 @@ def test_protocol_resolves_into_a_trainer(cache):
 
     for tier in proto.tiers.values():
         for arm in tier.arms:
-            assert plan_figures(spec_for(tier.name, arm))["mapper_updates"] > 0
-    tr = build_trainer(spec_for("ci", "beta"))
+            assert PAPER.plan_figures(spec_for(tier.name, arm))["mapper_updates"] > 0
+    tr = PAPER.build_trainer(spec_for("ci", "beta"))
     assert tr.cfg.planner == "beta" and tr.cfg.range_m == 48.0 and tr.cfg.mapper_updates_per_batch == 4
     tr.step()
 

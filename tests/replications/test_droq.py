@@ -20,6 +20,8 @@ import protocols
 from replicate import cli
 from replications import droq
 from harness.collectors import utd_at
+from harness.paper import Parts
+from replications.droq import DroQCollectorTrainer
 from harness.runner import RunSpec, execute
 
 REPO = Path(__file__).resolve().parents[2]
@@ -71,8 +73,10 @@ def test_arms_resolve_to_the_study_configs():
     assert all(proto.resolve("paper", "sac", t).env["full_observation"] for t in MUJOCO)
     # on driving tasks the agent's G moves into the collector trainer's schedule
     spec = spec_for(Path("/tmp"), "paper", "redq", "racetrack_a3")
-    assert droq.agent_config(spec).utd == 1 and droq.collector_config(spec).utd_schedule == ((0, 20),)
-    assert droq.collector_config(spec_for(Path("/tmp"), "paper", "sac", "racetrack_a1")).num_collectors == 1
+    assert Parts(droq.PAPER, spec).agent_config.utd == 1
+    assert DroQCollectorTrainer.collector_config(Parts(droq.PAPER, spec)).utd_schedule == ((0, 20),)
+    a1 = Parts(droq.PAPER, spec_for(Path("/tmp"), "paper", "sac", "racetrack_a1"))
+    assert DroQCollectorTrainer.collector_config(a1).num_collectors == 1
 
 
 def test_arm_task_delta_with_an_unknown_task_names_the_key(tmp_path):
@@ -93,7 +97,7 @@ def test_utd_schedule_arm_is_followed_end_to_end(tmp_path):
     schedule = [[0, 2], [250, 0], [400, 3]]
     extra = {**TINY, "run": {**TINY["run"], "utd_schedule": schedule}}
     spec = spec_for(tmp_path, "ci", "sac-utd-schedule", "pendulum", budget=600, extra=extra)
-    assert execute(spec, droq.build_trainer, quiet=True) == "ok"
+    assert execute(spec, droq.PAPER.build_trainer, quiet=True) == "ok"
     run = Path(spec.run_dir)
     sched = [tuple(x) for x in schedule]
     # one update call before each env step j >= seed_frames, taking utd_at(j) critic steps
@@ -101,7 +105,7 @@ def test_utd_schedule_arm_is_followed_end_to_end(tmp_path):
     logged = [(int(r["env_steps"]), int(r["updates"])) for r in rows(run / "train.csv")]
     assert len(logged) == 12 and logged == [(e, expected(e)) for e, _ in logged]
     done = json.loads((run / "done.json").read_text())
-    assert done["updates"] == expected(600) == droq.planned_updates(spec) == 300 + 0 + 600
+    assert done["updates"] == expected(600) == droq.PAPER.plan_figures(spec)["updates"] == 300 + 0 + 600
 
 
 # ------------------------------------------------------------------------------- CLI smoke
@@ -145,7 +149,7 @@ def test_cli_smoke_driving_arm_with_three_collectors(tmp_path, capsys):
     spec = spec_for(tmp_path, "ci", "droq", "racetrack_a3", budget=1200)
     # 400 rounds of 3 transitions; after the 1000-transition warm-up, 3 updates per round
     assert done["status"] == "ok" and done["env_steps"] == 1200
-    assert done["updates"] == droq.planned_updates(spec) == 3 * (400 - 333)
+    assert done["updates"] == droq.PAPER.plan_figures(spec)["updates"] == 3 * (400 - 333)
     assert done["cost"]["broadcast_s"] > 0 and done["cost"]["update_s"] > 0 and done["collectors_rss_bytes"] > 0
 
 
@@ -197,4 +201,4 @@ def test_planned_updates_of_parallel_collectors_count_each_rounds_utd(collectors
     spec = spec_for(tmp_path, "ci", "droq", "racetrack_a3", budget=budget)
     spec.settings["run"].update(num_collectors=collectors, seed_frames=seed_frames, utd_schedule=schedule)
     rounds = range(collectors, budget + collectors, collectors)  # env steps at the end of each round
-    assert droq.planned_updates(spec) == sum(utd_at(s, schedule) for s in rounds if s >= seed_frames)
+    assert droq.PAPER.plan_figures(spec)["updates"] == sum(utd_at(s, schedule) for s in rounds if s >= seed_frames)

@@ -104,12 +104,12 @@ def test_drq_expected_file_is_what_the_curves_give():
 
 def test_drqv2_sac_arm_runs_the_pixel_sac_agent():
     from agents.pixel_sac import PixelSACConfig
-    from replications import drq
+    from harness.paper import Parts
     from harness.sweep import plan
     from replications import PAPERS
 
     _, runs = plan(PAPERS["drqv2"], "paper", "/tmp/unused", None, ["sac"], ["cheetah_run"], (0,))
-    cfg = drq.agent_config(runs[0].spec)
+    cfg = Parts(PAPERS["drqv2"], runs[0].spec).agent_config
     assert isinstance(cfg, PixelSACConfig) and runs[0].spec.learner == "drq"
     assert (cfg.num_target_augs, cfg.num_q_augs, cfg.lr) == (2, 2, 1e-4)
 
