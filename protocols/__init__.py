@@ -17,6 +17,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -625,5 +626,24 @@ def _check_metric(cr: _Reader, metric: str, kind: str, budget: int) -> None:
         cr.fail("metric", f"{metric!r} reads outside 0..budget ({budget}) or ends before it starts")
 
 
+PAPERS_PATH_ENV = "REPLICATE_PAPERS_PATH"
+"""Folders, beyond the repository's, that hold papers (``os.pathsep``-separated): each paper there
+is its module NAME.py, protocol NAME.toml, README NAME.md and reference page references/NAME.md,
+side by side (``replications`` imports the modules from them as ``replications.NAME``)."""
+
+
+def paper_dirs() -> list[Path]:
+    """The folders ``$REPLICATE_PAPERS_PATH`` names, in its order (none when it is unset)."""
+    return [Path(d).resolve() for d in os.environ.get(PAPERS_PATH_ENV, "").split(os.pathsep) if d]
+
+
+def protocol_path(paper: str) -> Path:
+    """protocols/PAPER.toml, else the first paper folder (``paper_dirs``) holding PAPER.toml."""
+    for d in [PROTOCOL_DIR, *paper_dirs()]:
+        if (d / f"{paper}.toml").is_file():
+            return d / f"{paper}.toml"
+    return PROTOCOL_DIR / f"{paper}.toml"
+
+
 def load_paper(paper: str) -> Protocol:
-    return load(PROTOCOL_DIR / f"{paper}.toml")
+    return load(protocol_path(paper))
