@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from harness import provenance
+from harness import provenance, records
 
 EPISODE_FRAMES = 1000
 WARN_HOURS = 24.0
@@ -211,9 +211,7 @@ def measured(build_trainer, spec, threads: int) -> Measurement:
     cache[key] = {k: v for k, v in dataclasses.asdict(m).items() if k not in ("cached", "remeasured")}
     with contextlib.suppress(OSError):
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(cache, indent=1) + "\n")
-        os.replace(tmp, path)
+        records.write_text_atomic(path, json.dumps(cache, indent=1) + "\n", unique=True)
     return m
 
 

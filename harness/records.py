@@ -28,10 +28,12 @@ class Damaged(ValueError):
 
 
 # --------------------------------------------------------------------------- writing
-def write_bytes_atomic(path: Path, write) -> None:
-    """``write(f)`` into ``path.tmp``, fsync, rename over ``path``; the .tmp never outlives a failure."""
+def write_bytes_atomic(path: Path, write, unique: bool = False) -> None:
+    """``write(f)`` into ``path.tmp``, fsync, rename over ``path``; the .tmp never outlives a failure.
+    ``unique``: ``path.PID.tmp`` instead, for a file several processes may write at once (a cache);
+    a run's own files keep one ``.tmp`` name, which the next write replaces after a kill."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(path.name + (f".{os.getpid()}.tmp" if unique else ".tmp"))
     try:
         with open(tmp, "wb") as f:
             write(f)
@@ -48,9 +50,9 @@ def write_bytes_atomic(path: Path, write) -> None:
         raise
 
 
-def write_text_atomic(path: Path, text: str) -> None:
+def write_text_atomic(path: Path, text: str, unique: bool = False) -> None:
     data = text.encode("utf-8", "surrogateescape")
-    write_bytes_atomic(path, lambda f: f.write(data))
+    write_bytes_atomic(path, lambda f: f.write(data), unique)
 
 
 def write_json_atomic(path: Path, obj) -> None:

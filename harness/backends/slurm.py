@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from harness import records
 from harness.backends.base import BackendOptions, BackendUnavailable, Job, Resources, done_status, limit_threads
 
 log = logging.getLogger(__name__)
@@ -248,9 +248,7 @@ class _Ledger:
     def record(self, ids: dict[str, str]) -> None:
         merged = self.read() | {k: str(v) for k, v in ids.items()}
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(merged, indent=1, sort_keys=True))
-        os.replace(tmp, self.path)
+        records.write_text_atomic(self.path, json.dumps(merged, indent=1, sort_keys=True), unique=True)
 
     def attach(self, key: str, folder: Path) -> object | None:
         import submitit
