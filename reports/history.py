@@ -42,8 +42,8 @@ def _checks_key(ids: list[str]) -> str:
 def task_summaries(tier_dir: Path, report: dict | None = None) -> list[dict]:
     """Per (arm, task): each finished seed's return at the last evaluation of its run, with the
     diverged and failed seeds named (never averaged in: they are flagged instead)."""
-    report = report or rep.build(tier_dir)
     runs = rep.collect(tier_dir)
+    report = report or rep.build(tier_dir, runs)
     groups: dict = defaultdict(list)
     for r in runs:
         groups[(r.arm, r.task)].append(r)

@@ -365,8 +365,9 @@ def _asked_n(res: C.CheckResult) -> int:
 
 
 # ------------------------------------------------------------------------- the report
-def build(tier_dir: Path) -> dict:
-    runs = collect(tier_dir)
+def build(tier_dir: Path, runs: list[Run] | None = None) -> dict:
+    """report.json's content from the run directories under ``tier_dir`` (``runs``: read already)."""
+    runs = collect(tier_dir) if runs is None else runs
     if not runs:
         raise FileNotFoundError(f"no runs under {tier_dir}")
     paper, tier = runs[0].manifest["paper"], runs[0].manifest["tier"]
@@ -667,8 +668,8 @@ def failed(report: dict) -> bool:
 def write(tier_dir: Path, report: dict | None = None) -> dict:
     """report.json, report_svg/ (one chart per task, the aggregate figures), report.md,
     report.html and report.rrd, all rebuilt from the run directories."""
-    report = report or build(tier_dir)
-    runs = collect(tier_dir)
+    runs = collect(tier_dir)  # read once: the verdicts and the charts see the same records
+    report = report or build(tier_dir, runs)
     records.write_text_atomic(tier_dir / "report.json", json.dumps(report, indent=2) + "\n")
     charts = figures.task_charts(report, runs)
     names = figures.write_svgs(tier_dir / "report_svg", report, charts)
