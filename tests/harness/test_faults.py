@@ -800,6 +800,7 @@ POOL = """
 import sys, signal
 from pathlib import Path
 from replicate.entry import _as_interrupt
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as the CLI does: a shell may start us with SIGINT ignored
 signal.signal(signal.SIGTERM, _as_interrupt)
 sys.path.insert(0, sys.argv[2])
 from test_backends import toy_run
@@ -820,6 +821,7 @@ SUPERVISED = """
 import functools, signal, sys
 from dataclasses import asdict
 from replicate.entry import _as_interrupt
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as the CLI does: a shell may start us with SIGINT ignored
 signal.signal(signal.SIGTERM, _as_interrupt)
 from harness.backends import BackendOptions, Job, Resources, run_jobs
 from harness.sweep import execute_one

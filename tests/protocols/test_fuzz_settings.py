@@ -114,6 +114,15 @@ def dry_run(paper: str, text: str, out: Path, where=("--tier", "ci")) -> tuple[i
     return code, err.getvalue()
 
 
+def assert_planned_or_refused(text, code: int, err: str) -> None:
+    """The CLI planned (0) or refused with exit 2 and one ``replicate: error:`` line; never a traceback."""
+    assert code in (0, 2), (text, code, err)
+    assert "Traceback" not in err, (text, err)
+    if code == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+
+
 FUZZ = settings(max_examples=120, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
@@ -126,11 +135,7 @@ def test_every_setting_plans_or_is_refused_with_one_line(paper, tmp_path):
         section, key, value = kv
         text = f"{section}.{key}={toml(value)}"
         code, err = dry_run(paper, text, tmp_path)
-        assert code in (0, 2), (text, code, err)
-        assert "Traceback" not in err, (text, err)
-        if code == 2:
-            lines = err.strip().splitlines()
-            assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+        assert_planned_or_refused(text, code, err)
 
     check()
 
@@ -184,11 +189,7 @@ def test_every_setting_of_the_other_papers_plans_or_is_refused_with_one_line(nam
         section, key, value = kv
         text = f"{section}.{key}={toml(value)}"
         code, err = dry_run(paper, text, tmp_path, ["--tier", tier, "--arms", arm, "--tasks", task])
-        assert code in (0, 2), (text, code, err)
-        assert "Traceback" not in err, (text, err)
-        if code == 2:
-            lines = err.strip().splitlines()
-            assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+        assert_planned_or_refused(text, code, err)
 
     check()
 
@@ -220,11 +221,7 @@ def test_every_arm_file_plans_or_is_refused_with_one_line(data, tmp_path_factory
         code = cli.main(["redq", "--tier", "ci", "--dry-run", "--no-estimate", "--seeds", "0", "--out", str(d),
                          "--arm-file", str(f)])
     err = err.getvalue()
-    assert code in (0, 2), (text, code, err)
-    assert "Traceback" not in err, (text, err)
-    if code == 2:
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("replicate: error: "), (text, err)
+    assert_planned_or_refused(text, code, err)
 
 
 TOY = {"run": {"seed_frames": 40, "random_steps": 40, "eval_every_frames": 30, "eval_episodes": 1,
