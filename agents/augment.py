@@ -122,12 +122,25 @@ def draw_shifts(batch: int, pad: int, generator: torch.Generator,
 def shift_by(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
     """Crop ``x`` replicate-padded by ``pad`` at offsets ``shifts`` (dx, dy): the fast shift.
 
-    Unlike the rest of this module it keeps the input's dtype (uint8 frames stay uint8, in a
-    channels-last layout), so the encoder's one-pass scaling reads a quarter of the bytes.
+    Unlike the rest of this module it keeps the input's dtype (uint8 frames stay uint8), so the
+    encoder's one-pass scaling reads a quarter of the bytes.
     """
     b, _, h, w = x.shape
+    if x.device.type != "cpu":  # one gather kernel beats b launches on an accelerator
+        return shift_by_gather(x, shifts, pad)
+    # On a CPU the replicate-padded copy and a slice copy per sample move whole rows: 6 ms
+    # against the per-pixel gather's 21 ms for 256 stacks of 9x84x84 (replicate bench augment).
+    padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
+    out = torch.empty_like(x, memory_format=torch.contiguous_format)
+    for i, (dx, dy) in enumerate(shifts.tolist()):
+        out[i].copy_(padded[i, :, dy:dy + h, dx:dx + w])
+    return out
+
+
+def shift_by_gather(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
+    """:func:`shift_by` as one per-pixel gather (channels-last out), its path on accelerators."""
     shifts = shifts.to(x.device)
-    return _gather_crop(x, shifts[:, 1] - pad, shifts[:, 0] - pad, h, w, "replicate")
+    return _gather_crop(x, shifts[:, 1] - pad, shifts[:, 0] - pad, x.shape[2], x.shape[3], "replicate")
 
 
 def shift_by_bilinear(x: Tensor, shifts: Tensor, pad: int) -> Tensor:

@@ -167,8 +167,10 @@ class PixelEncoder(nn.Module):
         self.register_buffer("offset", torch.tensor(-0.5), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = torch.add(self.offset, obs, alpha=1.0 / 255.0)  # float32 whatever obs' dtype
-        x = x.contiguous(memory_format=torch.channels_last)
+        # float32 whatever obs' dtype, written channels-last in the same pass
+        x = torch.empty(obs.shape, dtype=torch.result_type(self.offset, obs), device=obs.device,
+                        memory_format=torch.channels_last)
+        torch.add(self.offset, obs, alpha=1.0 / 255.0, out=x)
         return self.convnet(x).permute(0, 2, 3, 1).flatten(1)
 
 

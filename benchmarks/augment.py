@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import torch
 
-from agents.augment import random_shift, random_shift_bilinear
+from agents.augment import draw_shifts, shift_by_gather, random_shift, random_shift_bilinear
 
 BATCH, CHANNELS, SIZE, PAD = 256, 9, 84, 4  # DrQ-v2: batch 256, frame stack 3, 84x84, pad 4
 
@@ -46,12 +46,15 @@ def _bench_device(device: torch.device, calls: int, progress=None) -> dict[str, 
         return ms
 
     fast_u8 = timed("random_shift_uint8", lambda: random_shift(frames, PAD, gen))
+    # the per-pixel gather that shift_by runs on accelerators
+    gather_u8 = timed("gather_uint8", lambda: shift_by_gather(frames, draw_shifts(BATCH, PAD, gen, device), PAD))
     fast_f32 = timed("random_shift_float32", lambda: random_shift(floats, PAD, gen))
     # drqv2.py converts replay uint8 to float before the augmentation; that cast is counted.
     bilinear_u8 = timed("random_shift_bilinear_uint8", lambda: random_shift_bilinear(frames, PAD, gen))
     bilinear_f32 = timed("random_shift_bilinear_float32", lambda: random_shift_bilinear(floats, PAD, gen))
     return {
         "random_shift_uint8_ms": fast_u8,
+        "gather_uint8_ms": gather_u8,
         "random_shift_float32_ms": fast_f32,
         "random_shift_bilinear_uint8_ms": bilinear_u8,
         "random_shift_bilinear_float32_ms": bilinear_f32,

@@ -1,21 +1,34 @@
 """`replicate bench drqv2-update`: seconds per DrQ-v2 update at batch 256 on 84x84x9 frames,
 and frames per hour of the whole loop (env, render, act, update).
 
-Variants measured in the same process, on the same replay:
-- ``fp32``: our update (channels_last encoder flattened without a copy, a uint8 integer-crop
-  random shift scaled in one pass, the actor's backward restricted to the actor).
-- ``fp32_encoder_only``: the encoder's share of it (two forwards, one backward), its floor.
+On a CPU each variant is timed in a child process per kernel ISA (the machine's own and the AVX2
+cap, ``benchmarks.isa``) and per allocator (``tuned``: ``harness.malloc`` as ``replicate`` runs;
+``glibc``: its defaults, as the official scripts run), all variants of a child on one replay in
+interleaved rounds:
+- ``fp32``: our update as every tier runs it (channels_last encoder flattened without a copy, a
+  uint8 integer-crop random shift scaled in one pass, the actor's backward restricted to the actor).
+- ``fp32_1thread``, ``fp32_fused_adam``, ``fp32_compiled``: the same with one thread, with fused
+  Adam, with the encoder under ``torch.compile``; ``best_fp32_variant`` is the fastest of them.
 - ``fp32_official_layout``: the same maths the way the official code runs it (NCHW, the
-  grid_sample shift), the baseline the speed goal is stated against.
-- ``bf16_autocast``: ours under bf16 autocast (AMX on recent Xeons, tensor cores on GPUs).
+  grid_sample shift, the actor's backward through the critic).
+- ``bf16_autocast``: ours under bf16 autocast (AMX on recent Xeons, tensor cores on GPUs); not
+  run on a CPU without bf16 instructions.
+- ``official``: facebookresearch/drqv2's own update, unchanged (``benchmarks.official``), where
+  ``DRQV2_OFFICIAL`` names a checkout: the anchor of the speed goal.
+- ``fp32_encoder_only``: the encoder's share of ``fp32`` (two forwards, one backward).
+Then the roofline (``benchmarks.roofline``) and the profiler's top rows for ``fp32``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
+import shutil
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,6 +36,7 @@ import torch
 from agents import augment
 from agents.drqv2 import DrQv2Agent, DrQv2Config
 from agents.replay import Replay, ReplayConfig
+from benchmarks import isa, official, roofline
 
 
 def _replay(n: int, size: int, action_dim: int, device: str) -> Replay:
@@ -66,23 +80,64 @@ def official_layout(agent: DrQv2Agent):
         agent.encoder.to(memory_format=torch.channels_last)
 
 
-def time_updates(replay: Replay, device: str, rounds: int, repeats: int, progress=None) -> dict[str, list[float]]:
-    """Seconds per update of each variant, in interleaved rounds so a noisy CPU slows them alike."""
+def variants(device: str, quick: bool, glibc: bool) -> dict[str, tuple[Any, Callable[[Any], Any], int | None]]:
+    """Name -> (learner, context to run it in, torch threads or None for the process's own).
+
+    ``fp32`` is the update as every tier runs it; the others each change one thing: one thread,
+    fused Adam, the encoder under ``torch.compile`` (needs a C++ compiler; not under ``quick``),
+    the official code's structure, bf16 autocast, and the official update itself where
+    ``DRQV2_OFFICIAL`` names a checkout. Under glibc's allocator only ``fp32`` and ``official``.
+    """
     base = DrQv2Config(device=device)
-    variants = {"fp32": (base, False), "fp32_official_layout": (base, True),
-                "bf16_autocast": (replace(base, autocast_bf16=True), False)}
-    agents = {name: DrQv2Agent((9, 84, 84), 1, cfg, seed=0) for name, (cfg, _) in variants.items()}
-    times: dict[str, list[float]] = {name: [] for name in variants}
+    none = lambda agent: contextlib.nullcontext()  # noqa: E731
+    out: dict[str, tuple[Any, Callable[[Any], Any], int | None]] = {
+        "fp32": (DrQv2Agent((9, 84, 84), 1, base, seed=0), none, None)}
+    if not glibc:
+        out["fp32_1thread"] = (DrQv2Agent((9, 84, 84), 1, base, seed=0), none, 1)
+        fused = DrQv2Agent((9, 84, 84), 1, base, seed=0)
+        for name in ("encoder", "actor", "critic"):
+            setattr(fused, f"{name}_opt", torch.optim.Adam(getattr(fused, name).parameters(), lr=base.lr, fused=True))
+        out["fp32_fused_adam"] = (fused, none, None)
+        if not quick and shutil.which(os.environ.get("CXX", "g++")) and device == "cpu":
+            compiled = DrQv2Agent((9, 84, 84), 1, base, seed=0)
+            compiled.encoder = torch.compile(compiled.encoder)
+            out["fp32_compiled"] = (compiled, none, None)
+        out["fp32_official_layout"] = (DrQv2Agent((9, 84, 84), 1, base, seed=0), official_layout, None)
+        if device != "cpu" or isa.has_bf16():
+            out["bf16_autocast"] = (DrQv2Agent((9, 84, 84), 1, replace(base, autocast_bf16=True), seed=0), none, None)
+    if device == "cpu" and official.where(official.DRQV2_ENV):
+        out["official"] = (OfficialUpdate(official.where(official.DRQV2_ENV)), none, None)
+    return out
+
+
+class OfficialUpdate:
+    """facebookresearch/drqv2's ``DrQV2Agent.update``, fed batches drawn from our replay."""
+
+    def __init__(self, path: str) -> None:
+        self.agent, self.batches = official.drqv2_agent(path), None
+
+    def update(self, replay: Replay, step: int) -> dict:
+        if self.batches is None:
+            self.batches = official.drqv2_batches(replay)
+        return self.agent.update(self.batches, step)
+
+
+def time_updates(replay: Replay, learners: dict, rounds: int, repeats: int, progress=None) -> dict[str, list[float]]:
+    """Seconds per update of each learner, in interleaved rounds so a noisy CPU slows them alike."""
+    times: dict[str, list[float]] = {name: [] for name in learners}
+    own = torch.get_num_threads()
     step = 2
-    for r in range(rounds + 1):  # round 0 warms up (allocator, oneDNN primitive cache)
-        for name, agent in agents.items():
-            with official_layout(agent) if variants[name][1] else contextlib.nullcontext():
-                _sync(device)
+    for r in range(rounds + 1):  # round 0 warms up (allocator, oneDNN primitive cache, compilation)
+        for name, (learner, context, threads) in learners.items():
+            torch.set_num_threads(threads or own)
+            with context(learner):
+                _sync(replay.device.type)
                 t = time.perf_counter()
                 for _ in range(1 if r == 0 else repeats):
-                    agent.update(replay, step)
+                    learner.update(replay, step)
                     step += 2
-                _sync(device)
+                _sync(replay.device.type)
+            torch.set_num_threads(own)
             if r > 0:
                 times[name].append((time.perf_counter() - t) / repeats)
             if progress is not None:
@@ -144,22 +199,72 @@ def loop_frames_per_hour(paper, device: str, agent_steps: int = 200, progress=No
             "note": "env + render (shadow_size 1024) + act + an update every 2 agent steps at batch 256"}
 
 
-def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2, quick: bool = False,
-        progress=None) -> dict:
-    """Seconds per update of each variant, the encoder's floor and the loop's frames per hour
-    (``quick``: 1 round of 1 update, a 50-step loop)."""
-    if quick:
-        rounds, repeats = 1, 1
+LAYERS = ((9, 84, 2), (32, 41, 1), (32, 39, 1), (32, 37, 1))
+"""The encoder's convolutions on 84x84x9 frames: (in channels, input side, stride)."""
+GEMMS = ((256, 39200, 50), (256, 50, 39200), (50, 256, 39200), (256, 1024, 1024), (256, 51, 1024),
+         (2048, 2048, 2048))
+"""The update's matmuls (the trunk's forward, data and weight gradients, the 1024-wide MLPs) and a
+large square sgemm, the machine's GEMM peak."""
+
+
+def conv_uses(row: dict) -> int:
+    """How often an update runs a pass of a layer: two forwards (obs, next_obs), one weight
+    gradient, and a data gradient for every layer but the first (the frames need none)."""
+    return {"forward": 2, "weight_grad": 1, "data_grad": int(row["layer"] > 1)}[row["pass"]]
+
+
+def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=None, device: str = "cpu") -> dict:
+    """Every variant's seconds per update in this process (its ISA and allocator as set), and,
+    under the tuned allocator, the encoder's floor, the roofline and the profile's top rows."""
+    glibc = os.environ.get(isa.ALLOCATOR) == "glibc"
     torch.manual_seed(0)
     replay = _replay(3000, 84, 1, device)
-    out = {"device": device, "threads": torch.get_num_threads(), "batch": 256, "frames": "84x84x9",
-           "rounds": rounds, "updates_per_round": repeats}
-    for name, ts in time_updates(replay, device, rounds, repeats, progress).items():
+    learners = variants(device, quick, glibc)
+    out: dict[str, Any] = {"device": device, "threads": torch.get_num_threads(), "batch": 256,
+                           "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats}
+    for name, ts in time_updates(replay, learners, rounds, repeats, progress).items():
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
+    if "official_s_per_update_min" in out:
+        out["official_over_fp32_min"] = round(out["official_s_per_update_min"] / out["fp32_s_per_update_min"], 2)
+    else:
+        out.update(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
+    if glibc or device != "cpu":
+        return out
+    if "bf16_autocast" not in learners:
+        out["bf16_autocast"] = isa.NO_BF16
     out["fp32_encoder_only_s_per_update"] = round(time_encoder(replay, repeats), 4)
+    fp32 = [n for n in learners if n.startswith("fp32") and not n.endswith("official_layout")]
+    out["best_fp32_variant"] = min(fp32, key=lambda n: out[f"{n}_s_per_update_min"])
+    ours = learners["fp32"][0]
+    flops = roofline.count_flops(lambda: ours.update(replay, 2))
+    conv = roofline.conv_rates(LAYERS, 256, repeats=2 if quick else 3)
+    gemm = roofline.gemm_rates(GEMMS, repeats=2 if quick else 3)
+    out["roofline"] = {"conv": conv, "gemm": gemm,
+                       "fp32": roofline.limit(flops, conv, gemm, out["fp32_s_per_update_min"], conv_uses)}
+    if "official" in learners:
+        off = learners["official"][0]
+        out["roofline"]["official"] = roofline.limit(roofline.count_flops(lambda: off.update(replay, 2)), conv, gemm,
+                                                     out["official_s_per_update_min"], conv_uses)
+    out["profile_fp32"] = roofline.profile_rows(lambda: ours.update(replay, 4))
     if progress is not None:
-        progress("fp32_encoder_only", {"s_per_update": out["fp32_encoder_only_s_per_update"]})
+        progress("roofline", {k: v for k, v in out["roofline"]["fp32"].items() if not isinstance(v, list)})
+    return out
+
+
+def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2, quick: bool = False,
+        progress=None) -> dict:
+    """Each variant under this machine's own ISA and the AVX2 cap (a child process each, the
+    tuned allocator and glibc's), the roofline, and the loop's frames per hour (``quick``: 1
+    round of 1 update, no compiled variant, a 50-step loop)."""
+    if quick:
+        rounds, repeats = 1, 1
+    kwargs = {"rounds": rounds, "repeats": repeats, "quick": quick}
+    if device == "cpu":
+        out: dict[str, Any] = {"device": device, "isa": isa.measure_each(__name__, kwargs, ("tuned", "glibc"), progress)}
+        out["summary"] = isa.summary(out["isa"], "fp32")
+    else:
+        out = measure(device=device, progress=progress, **kwargs)
     if papers and "drqv2" in papers:
         out["loop"] = loop_frames_per_hour(papers["drqv2"], device, 50 if quick else 200, progress)
         if progress is not None:

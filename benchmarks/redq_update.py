@@ -1,60 +1,50 @@
-"""Seconds per REDQ gradient update: the batched ensemble against SAC and the official structure.
+"""Seconds per REDQ gradient update: the batched ensemble against its variants, SAC, the official
+structure and the official update itself.
 
-Three learners on the same random tensors (a tiny in-memory sampler, so only the update is timed):
+Every learner samples from a replay of 10,000 random transitions (ours from :class:`Replay`, the
+official one from its own buffer), so the figures include the batch draw as a real update does:
 
 * ``redq``: :class:`agents.sac.SACAgent` with N=10, M=2, G=20 (one policy update per 20 critic
-  updates, as in REDQ), the ten critics stacked on a leading axis.
+  updates, as in REDQ), the ten critics stacked on a leading axis; the update the tiers run.
+* ``redq_1thread``, ``redq_foreach_adam``, ``redq_compiled``: the same on one thread, with
+  foreach Adam instead of fused, with its ensembles under ``torch.compile``.
 * ``sac``: the same agent with N=2, G=1 (a policy update after every critic update).
 * ``redq_bf16`` / ``sac_bf16``: the same two under bf16 autocast (``autocast_bf16``: the matmuls
   in bf16 on AMX, everything else fp32); not the papers' arithmetic, so not the goal's figure.
 * ``reference``: REDQ written the way ``watchernyu/REDQ`` ``redq_sac.py`` is structured: N separate
-  critic ``nn.Module`` s, N Adam optimizers, Python loops over members for the target, the
-  predictions, the optimizer steps and a per-network Polyak copy.
+  critic ``nn.Module`` s, N Adam optimizers, Python loops over members.
+* ``official``: watchernyu/REDQ's ``REDQSACAgent.train`` itself (``benchmarks.official``), where
+  ``REDQ_OFFICIAL`` names a checkout: the anchor of the speed goal.
 
 Figures are "seconds per gradient update" (one critic update, the policy update amortized over G)
-and "env steps per hour" at G=20 counting updates only. The variants run in interleaved rounds and
-the report gives the fastest and the median round (wall clock) and the fastest round's process
-CPU time per update (less sensitive to other jobs; with 2 threads it includes OpenMP spinning),
-since the shared CPU is noisy.
+and "env steps per hour" at G=20 counting updates only. On a CPU each ISA (the machine's own and
+the AVX2 cap) and allocator runs in its own child process (``benchmarks.isa``); within one the
+variants run in interleaved rounds, and the report gives the fastest and the median round (wall
+clock) and the fastest round's process CPU time per update. Then the roofline
+(``benchmarks.roofline``: FLOPs per update against the update's own matmul shapes alone) and the
+profiler's top rows.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import statistics
 import time
 from dataclasses import replace
+from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
+from agents.replay import Replay, ReplayConfig
 from agents.sac import Actor, SACAgent, SACConfig, actor_loss, critic_loss, target_q, temperature_loss
-from agents.types import Batch
+from benchmarks import isa, official, roofline
 
 SHAPES = {"hopper": (11, 3), "humanoid": (348, 17)}
 """Observation and action sizes: Hopper-v5, and Humanoid-v5's full 348-dim observation (the
 issue's size; MBPO's truncated Humanoid is 45-dim)."""
-
-
-class RandomSampler:
-    """Cycles through a few pre-drawn random batches (no replay cost in the timing)."""
-
-    def __init__(self, obs_dim: int, action_dim: int, batch_size: int = 256, pool: int = 8) -> None:
-        g = torch.Generator().manual_seed(0)
-        self.batches = [
-            Batch(
-                obs=torch.randn(batch_size, obs_dim, generator=g),
-                action=torch.rand(batch_size, action_dim, generator=g) * 2 - 1,
-                reward=torch.randn(batch_size, 1, generator=g),
-                discount=torch.full((batch_size, 1), 0.99),
-                next_obs=torch.randn(batch_size, obs_dim, generator=g),
-            )
-            for _ in range(pool)
-        ]
-        self.i = 0
-
-    def sample(self, batch_size: int) -> Batch:
-        self.i = (self.i + 1) % len(self.batches)
-        return self.batches[self.i]
 
 
 def mlp(in_dim: int, hidden: int) -> nn.Sequential:
@@ -115,61 +105,133 @@ class LoopREDQ:
         return {}
 
 
-def _time_round(learner, sampler, utd: int, min_updates: int) -> tuple[float, float]:
+def filled_replay(obs_dim: int, action_dim: int, n: int = 10_000) -> Replay:
+    """Our replay holding ``n`` random transitions, as the official agent's holds its own."""
+    rng = np.random.default_rng(0)
+    r = Replay(ReplayConfig(capacity=n + 10, obs_shape=(obs_dim,), action_dim=action_dim), seed=0)
+    r.start_episode(rng.normal(size=obs_dim).astype(np.float32))
+    for _ in range(n):
+        r.add(rng.uniform(-1, 1, action_dim).astype(np.float32), float(rng.normal()),
+              rng.normal(size=obs_dim).astype(np.float32), False, False)
+    return r
+
+
+def _time_round(learner, sampler, utd: int, min_updates: int, threads: int | None = None) -> tuple[float, float]:
     """Wall and process-CPU seconds per gradient update over at least ``min_updates`` updates."""
+    own = torch.get_num_threads()
+    torch.set_num_threads(threads or own)
     calls = max(1, -(-min_updates // utd))
     wall, cpu = time.perf_counter(), time.process_time()
     for _ in range(calls):
         learner.update(sampler, 0)
     n = calls * utd
+    torch.set_num_threads(own)
     return (time.perf_counter() - wall) / n, (time.process_time() - cpu) / n
 
 
-def run(rounds: int = 7, min_updates: int = 40, threads: int = 2, quick: bool = False, progress=None) -> dict:
-    """Interleaved timing of ``redq``, ``sac`` and ``reference`` on both shapes (``quick``: 2
-    rounds of at least 20 updates)."""
-    if quick:
-        rounds, min_updates = 2, 20
-    torch.set_num_threads(threads)
+def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool) -> dict[str, tuple[Any, int, int | None]]:
+    """Name -> (learner, its G, torch threads or None for the process's own). ``redq`` is the
+    update the tiers run; ``redq_1thread``, ``redq_foreach_adam`` and ``redq_compiled`` (its
+    ensembles under ``torch.compile``; not under ``quick``) change one thing each; ``official`` is
+    watchernyu/REDQ's where ``REDQ_OFFICIAL`` names a checkout. Under glibc's allocator only
+    ``redq`` and ``official``."""
     redq_cfg = SACConfig(num_critics=10, num_min=2, utd=20, policy_loss="mean")
     sac_cfg = SACConfig()
-    results: dict = {"threads": threads, "batch_size": 256, "N": 10, "M": 2, "G": 20, "rounds": rounds,
-                     "min_updates": min_updates, "shapes": {}}
+    out: dict[str, tuple[Any, int, int | None]] = {"redq": (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, None)}
+    if not glibc:
+        out["redq_1thread"] = (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, 1)
+        foreach = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
+        for name in ("actor_opt", "critic_opt"):
+            opt = getattr(foreach, name)
+            setattr(foreach, name, torch.optim.Adam(opt.param_groups[0]["params"], lr=redq_cfg.lr, foreach=True))
+        out["redq_foreach_adam"] = (foreach, 20, None)
+        if not quick and shutil.which(os.environ.get("CXX", "g++")):
+            compiled = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
+            compiled.critic, compiled.critic_target = torch.compile(compiled.critic), torch.compile(compiled.critic_target)
+            out["redq_compiled"] = (compiled, 20, None)
+        out["sac"] = (SACAgent(obs_dim, action_dim, sac_cfg, seed=0), 1, None)
+        if isa.has_bf16():
+            out["redq_bf16"] = (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), 20, None)
+            out["sac_bf16"] = (SACAgent(obs_dim, action_dim, replace(sac_cfg, autocast_bf16=True), seed=0), 1, None)
+        out["reference"] = (LoopREDQ(obs_dim, action_dim, redq_cfg), 20, None)
+    if official.where(official.REDQ_ENV):
+        out["official"] = (official.REDQOfficial(official.where(official.REDQ_ENV), obs_dim, action_dim), 20, None)
+    return out
+
+
+def gemms(obs_dim: int, action_dim: int) -> tuple[tuple[int, ...], ...]:
+    """The update's matmuls (the ten critics batched, the actor) and the square sgemm peak."""
+    return ((10, 256, obs_dim + action_dim, 256), (10, 256, 256, 256), (256, obs_dim, 256), (256, 256, 256),
+            (2048, 2048, 2048))
+
+
+def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progress=None) -> dict:
+    """Interleaved timing of every learner on both shapes in this process (its ISA and allocator
+    as set); under the tuned allocator also the roofline and the profile's top rows."""
+    glibc = os.environ.get(isa.ALLOCATOR) == "glibc"
+    results: dict = {"threads": torch.get_num_threads(), "batch_size": 256, "N": 10, "M": 2, "G": 20,
+                     "rounds": rounds, "min_updates": min_updates, "sampler": "replay", "shapes": {}}
     for shape, (obs_dim, action_dim) in SHAPES.items():
-        sampler = RandomSampler(obs_dim, action_dim)
-        learners = {
-            "redq": (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), redq_cfg.utd),
-            "sac": (SACAgent(obs_dim, action_dim, sac_cfg, seed=0), sac_cfg.utd),
-            "redq_bf16": (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), redq_cfg.utd),
-            "sac_bf16": (SACAgent(obs_dim, action_dim, replace(sac_cfg, autocast_bf16=True), seed=0), sac_cfg.utd),
-            "reference": (LoopREDQ(obs_dim, action_dim, redq_cfg), redq_cfg.utd),
-        }
-        times: dict[str, list[tuple[float, float]]] = {name: [] for name in learners}
-        for name, (learner, utd) in learners.items():  # warm-up
-            wall, _ = _time_round(learner, sampler, utd, utd)
+        replay = filled_replay(obs_dim, action_dim)
+        learning = learners(obs_dim, action_dim, quick, glibc)
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in learning}
+        for name, (learner, utd, threads) in learning.items():  # warm-up (and compilation)
+            wall, _ = _time_round(learner, replay, utd, utd, threads)
             if progress is not None:
                 progress(f"{shape} {name} warm-up", {"s": round(wall * utd, 3)})
         for r in range(rounds):
-            for name, (learner, utd) in learners.items():
-                times[name].append(_time_round(learner, sampler, utd, min_updates))
+            for name, (learner, utd, threads) in learning.items():
+                times[name].append(_time_round(learner, replay, utd, min_updates, threads))
                 if progress is not None:
                     progress(f"{shape} {name} round {r + 1}/{rounds}",
                              {"s_per_update": round(times[name][-1][0], 5), "cpu_s_per_update": round(times[name][-1][1], 5)})
-        row = {}
+        row: dict[str, Any] = {}
         for name, ts in times.items():
             wall, cpu = [t[0] for t in ts], [t[1] for t in ts]
-            row[name] = {
-                "s_per_update_min": min(wall),
-                "s_per_update_median": statistics.median(wall),
-                "cpu_s_per_update_min": min(cpu),
-                "env_steps_per_hour_G20_min": 3600.0 / (20 * min(wall)),
-            }
-        row["redq_over_sac_min"] = row["redq"]["s_per_update_min"] / row["sac"]["s_per_update_min"]
-        row["redq_bf16_over_sac_bf16_min"] = row["redq_bf16"]["s_per_update_min"] / row["sac_bf16"]["s_per_update_min"]
-        row["reference_over_redq_bf16_min"] = row["reference"]["s_per_update_min"] / row["redq_bf16"]["s_per_update_min"]
-        row["reference_over_redq_min"] = row["reference"]["s_per_update_min"] / row["redq"]["s_per_update_min"]
+            row[name] = {"s_per_update_min": min(wall), "s_per_update_median": statistics.median(wall),
+                         "cpu_s_per_update_min": min(cpu), "env_steps_per_hour_G20_min": 3600.0 / (20 * min(wall))}
+        best = lambda name: row[name]["s_per_update_min"]  # noqa: E731
+        if "official" in row:
+            row["official_over_redq_min"] = best("official") / best("redq")
+        else:
+            row.update(official.missing(official.REDQ_ENV, "watchernyu/REDQ"))
+        if not glibc:
+            row["redq_over_sac_min"] = best("redq") / best("sac")
+            if "redq_bf16" in row:
+                row["redq_bf16_over_sac_bf16_min"] = best("redq_bf16") / best("sac_bf16")
+            else:
+                row["bf16"] = isa.NO_BF16
+            row["reference_over_redq_min"] = best("reference") / best("redq")
+            fp32 = [n for n in learning if n.startswith("redq") and "bf16" not in n]
+            row["best_fp32_variant"] = min(fp32, key=best)
+            ours = learning["redq"][0]
+            flops = roofline.count_flops(lambda: ours.update(replay, 0))
+            flops = {k: v / 20 for k, v in flops.items()}  # per gradient update
+            gemm = roofline.gemm_rates(gemms(obs_dim, action_dim), repeats=3 if quick else 10)
+            row["roofline"] = {"gemm": gemm, "redq": roofline.limit(flops, [], gemm, best("redq"))}
+            if "official" in learning:
+                off = learning["official"][0]
+                off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
+                row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
+            row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
+    results["best_fp32_variant"] = results["shapes"]["hopper"].get("best_fp32_variant")
+    for name in ("redq", "official"):  # the summary's figures are Hopper's
+        if name in results["shapes"]["hopper"]:
+            results[f"{name}_s_per_update_min"] = results["shapes"]["hopper"][name]["s_per_update_min"]
     return results
+
+
+def run(rounds: int = 7, min_updates: int = 40, quick: bool = False, progress=None) -> dict:
+    """Every learner on both shapes under this machine's own ISA and the AVX2 cap (a child
+    process each, the tuned allocator and glibc's); ``quick``: 2 rounds of at least 20 updates,
+    no compiled variant."""
+    if quick:
+        rounds, min_updates = 2, 20
+    kwargs = {"rounds": rounds, "min_updates": min_updates, "quick": quick}
+    out: dict[str, Any] = {"isa": isa.measure_each(__name__, kwargs, ("tuned", "glibc"), progress)}
+    out["summary"] = isa.summary(out["isa"], "redq")
+    return out
 
 
 if __name__ == "__main__":

@@ -72,9 +72,8 @@ def test_fast_shift_equals_official_bilinear_shift(size, pad):
     x = torch.randint(0, 256, (8, 6, size, size), dtype=torch.uint8, generator=gen(1))
     fast = A.random_shift(x, pad, gen(7))
     official = A.random_shift_bilinear(x, pad, gen(7))
-    # The fast shift keeps uint8 (the encoder scales it) and comes out channels-last.
+    # The fast shift keeps uint8: the encoder scales it into channels-last floats in one pass.
     assert fast.dtype == torch.uint8 and official.dtype == torch.float32
-    assert fast.is_contiguous(memory_format=torch.channels_last)
     torch.testing.assert_close(fast.float(), official, atol=SHIFT_ATOL, rtol=0)
 
 
@@ -310,3 +309,16 @@ def test_sizes_are_validated():
     aug = A.make_augmentation(["crop"], 8, pre_size=12)
     with pytest.raises(ValueError):
         aug(frames_image(2, 1, 10), gen(0))
+
+
+@pytest.mark.parametrize("dtype", [torch.uint8, torch.float32, torch.float64])
+@pytest.mark.parametrize("shape,pad", [((6, 9, 12, 12), 4), ((5, 3, 7, 10), 2), ((3, 2, 5, 5), 0)])
+def test_the_cpu_shift_equals_the_gather_to_every_bit(shape, pad, dtype):
+    """shift_by on a CPU (a padded copy and a slice per sample) against the per-pixel gather it
+    runs on accelerators: the same images, including shifts that reach the replicated border."""
+    g = torch.Generator().manual_seed(3)
+    x = (torch.rand(shape, generator=g) * 255).to(dtype)
+    shifts = A.draw_shifts(shape[0], pad, g)
+    assert torch.equal(A.shift_by(x, shifts, pad), A.shift_by_gather(x, shifts, pad).contiguous())
+    corners = torch.tensor([[0, 0], [2 * pad, 2 * pad], [0, 2 * pad]]).repeat(shape[0], 1)[: shape[0]]
+    assert torch.equal(A.shift_by(x, corners, pad), A.shift_by_gather(x, corners, pad).contiguous())

@@ -1,0 +1,90 @@
+"""The update benches' machinery (issue 31): the ISA a child process really ran, FLOP counts that
+match the layers' arithmetic, the roofline's limits, and the official updates' loader."""
+
+import json
+import sys
+import textwrap
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from benchmarks import isa, official, roofline
+
+
+def measure(progress=None, value: int = 0) -> dict:
+    """A child's measurement (this module stands in for a bench): what it was asked and its ISA."""
+    progress("toy", {"value": value})
+    return {"value": value, "capability": torch.backends.cpu.get_cpu_capability()}
+
+
+def test_a_capped_child_reports_the_isa_that_ran(monkeypatch):
+    monkeypatch.setattr(isa, "CAPS", {"native": {}, "default": {"ATEN_CPU_CAPABILITY": "default",
+                                                                 "ONEDNN_MAX_CPU_ISA": "SSE41"}})
+    seen = []
+    out = isa.measure_each(__name__, {"value": 3}, ("tuned", "glibc"), lambda v, f: seen.append(v))
+    capped = out["default"]["glibc"]
+    assert capped["value"] == 3 and capped["capability"] == "DEFAULT" and capped["allocator"] == "glibc"
+    assert capped["kernels"] == {"aten": "DEFAULT", "onednn": "Intel SSE4.1"}
+    assert out["native"]["tuned"]["kernels"]["aten"] == torch.backends.cpu.get_cpu_capability()
+    assert seen == ["native tuned", "native glibc", "default tuned", "default glibc"]
+
+
+def test_the_avx2_cap_is_skipped_only_where_the_machine_is_avx2(monkeypatch):
+    monkeypatch.setattr(isa, "native_is_avx2", lambda: True)
+    monkeypatch.setattr(isa, "CAPS", {"avx2": isa.CAPS["avx2"]})
+    assert isa.measure_each(__name__, {}, ("tuned",))["avx2"]["same_as"] == "native"
+
+
+def test_summary_sets_ours_against_the_official_update_per_allocator():
+    results = {"native": {"tuned": {"kernels": {"aten": "AVX512"}, "best_fp32_variant": "fp32",
+                                    "fp32_s_per_update_min": 0.5, "official_s_per_update_min": 1.0},
+                          "glibc": {"fp32_s_per_update_min": 0.8, "official_s_per_update_min": 1.5}},
+               "avx2": {"tuned": {"kernels": {"aten": "AVX2"}, "best_fp32_variant": "fp32_1thread",
+                                  "fp32_s_per_update_min": 0.6}}}
+    s = isa.summary(results, "fp32")
+    assert s["native"]["speedup_same_allocator"] == 2.0 and s["native"]["speedup_vs_official_as_run"] == 3.0
+    assert "speedup_same_allocator" not in s["avx2"]
+    assert s["best_differs_by_isa"] is True
+
+
+def test_flop_counts_are_the_layers_arithmetic():
+    x = torch.randn(2, 3, 9, 9, requires_grad=True)
+    w = torch.randn(4, 3, 3, 3, requires_grad=True)
+    lin = torch.nn.Linear(4 * 7 * 7, 5)
+    flops = roofline.count_flops(lambda: lin(F.conv2d(x, w).flatten(1)).sum().backward())
+    conv = 2 * 2 * 4 * 7 * 7 * 3 * 9  # 2 * outputs * (in * kernel) multiply-adds
+    assert flops["conv_gflop"] * 1e9 == pytest.approx(3 * conv)  # forward, data and weight gradients
+    mm = 2 * 2 * 196 * 5
+    assert flops["matmul_gflop"] * 1e9 == pytest.approx(3 * mm)
+
+
+def test_limits_follow_the_rates():
+    flops = {"gflop": 12.0, "conv_gflop": 10.0, "matmul_gflop": 2.0}
+    conv = [{"layer": 1, "pass": "forward", "ms": 50.0, "gflop_per_s": 100.0},
+            {"layer": 1, "pass": "weight_grad", "ms": 100.0, "gflop_per_s": 50.0}]
+    gemm = [{"gflop_per_s": 40.0}, {"gflop_per_s": 80.0}]  # the update's own shape, then the square peak
+    out = roofline.limit(flops, conv, gemm, measured_s=0.5, conv_uses=lambda r: 2 if r["pass"] == "forward" else 1)
+    assert out["limit_s"] == pytest.approx(10 / 100 + 2 / 80)
+    assert out["kernel_floor_s"] == pytest.approx(2 * 0.05 + 0.1 + 2 / 40)
+    assert out["over_limit"] == pytest.approx(0.5 / 0.125, rel=1e-2) and out["achieved_gflop_per_s"] == 24.0
+
+
+def test_the_official_drqv2_loads_unchanged_with_stand_ins_for_what_it_never_calls(tmp_path, monkeypatch):
+    (tmp_path / "drqv2.py").write_text(textwrap.dedent('''
+        import hydra
+        import utils
+        class DrQV2Agent:
+            def __init__(self, **kw):
+                self.kw = kw
+    '''))
+    (tmp_path / "utils.py").write_text("from omegaconf import OmegaConf\n")
+    for name in ("drqv2", "utils", "hydra", "omegaconf"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.setenv(official.DRQV2_ENV, str(tmp_path))
+    agent = official.drqv2_agent(official.where(official.DRQV2_ENV))
+    assert agent.kw["obs_shape"] == (9, 84, 84) and agent.kw["lr"] == 1e-4 and agent.kw["hidden_dim"] == 1024
+    monkeypatch.delenv(official.DRQV2_ENV)
+    assert official.where(official.DRQV2_ENV) is None
+    assert "DRQV2_OFFICIAL" in json.dumps(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
