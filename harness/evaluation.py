@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from harness.progress import eval_episode_done, eval_step_done
+from harness.records import write_text_atomic
 from harness import video
 from harness.seeding import seed_stream
 
@@ -105,15 +105,10 @@ def _load_kept(ctx: dict, evaluation: int, episodes: int, print_: str | None) ->
 def _save_kept(ctx: dict, evaluation: int, episodes: int, print_: str | None, done: dict) -> None:
     data = {"env_steps": ctx["env_steps"], "updates": ctx["updates"], "evaluation": evaluation,
             "episodes": episodes, "fingerprint": print_, "done": [[i, r, n] for i, (r, n) in sorted(done.items())]}
-    tmp = ctx["path"].with_name(ctx["path"].name + f".{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(data) + "\n")
-        os.replace(tmp, ctx["path"])
+    try:  # a Ctrl-C mid-write leaves no .tmp behind and goes on up
+        write_text_atomic(ctx["path"], json.dumps(data) + "\n", unique=True)
     except OSError:
-        tmp.unlink(missing_ok=True)  # a full disk costs the kept episodes, never the evaluation
-    except BaseException:  # a Ctrl-C mid-write: no .tmp left behind
-        tmp.unlink(missing_ok=True)
-        raise
+        pass  # a full disk costs the kept episodes, never the evaluation
 
 
 @dataclass
