@@ -36,6 +36,20 @@ EPISODE_STEPS = {"reach_duplo": 250}
 loaded envs)."""
 
 
+ACTION_DIMS = {"acrobot": 1, "ball_in_cup": 2, "cartpole": 1, "cheetah": 6, "finger": 2, "hopper": 4,
+               "humanoid": 21, "pendulum": 1, "quadruped": 12, "reacher": 2, "walker": 6, "reach_duplo": 9}
+"""Action size by suite domain (and manipulation task), for plans made without loading an env;
+``tests/envs/test_dmc.py`` reads each off the loaded env of every protocol task."""
+
+
+def action_dim(task: str) -> int:
+    """``task``'s action size without loading it (a one-line error for a domain not listed)."""
+    domain = task if task in MANIPULATION else split_task(task)[0]
+    if domain not in ACTION_DIMS:
+        raise ValueError(f"no action size known for {task!r}: add its domain to envs.dmc.ACTION_DIMS")
+    return ACTION_DIMS[domain]
+
+
 def episode_agent_steps(task: str, action_repeat: int) -> int:
     """Agent steps per episode of ``task`` at ``action_repeat`` (reach_duplo at 2: 125)."""
     return -(-EPISODE_STEPS.get(task, SUITE_EPISODE_STEPS) // action_repeat)

@@ -14,6 +14,8 @@ import gymnasium as gym
 import numpy as np
 
 TASK = "pixel_reach"
+ACTION_DIM = 2
+"""Steer the dot: a velocity in x and y."""
 EPISODE_STEPS = 25
 """Env steps per episode (a time limit: episodes are truncated, never terminated)."""
 SPEED = 0.15
@@ -37,7 +39,7 @@ class PixelReach(gym.Env):
         self.frame_stack = int(cfg.frame_stack)
         self.frame_shape = (3, size, size)
         self.observation_space = gym.spaces.Box(0, 255, (3 * self.frame_stack, size, size), np.uint8)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         grid = np.linspace(-1.0, 1.0, size)
         self._y, self._x = np.meshgrid(grid, grid, indexing="ij")
         self._rng = np.random.default_rng(seed)

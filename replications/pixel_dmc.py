@@ -10,7 +10,7 @@ import functools
 from agents.replay import ReplayConfig
 from envs import EnvDims
 from envs import pixel_reach
-from envs.dmc import DMCConfig, DMCEnv, episode_agent_steps
+from envs.dmc import DMCConfig, DMCEnv, action_dim, episode_agent_steps
 from harness.configs import config_from
 from harness.runner import RunSpec, agent_steps_for
 from protocols.settings import RunSettings
@@ -54,13 +54,11 @@ def replay_config(spec: RunSpec, run: RunSettings, dims: EnvDims) -> ReplayConfi
                         short_tails=run.replay_short_tails, open_episode=run.replay_open_episode)
 
 
-PLAN_ACTION_DIM = 6
-"""The action size the plan assumes without making an env (the suite's walker/cheetah)."""
-
-
 def plan_dims(spec: RunSpec) -> EnvDims:
     """What the plan sizes the replay and networks with, without making a DMC env: the stacked
-    frames at the rendered size, PLAN_ACTION_DIM actions and the config's action repeat."""
+    frames at the rendered size, the task's action size (``envs.dmc.ACTION_DIMS``) and the
+    config's action repeat."""
     env_cfg = env_config(spec)
     size = env_cfg.render_size or env_cfg.image_size
-    return EnvDims((3 * env_cfg.frame_stack, size, size), PLAN_ACTION_DIM, None, env_cfg.action_repeat)
+    actions = pixel_reach.ACTION_DIM if env_cfg.task == pixel_reach.TASK else action_dim(env_cfg.task)
+    return EnvDims((3 * env_cfg.frame_stack, size, size), actions, None, env_cfg.action_repeat)

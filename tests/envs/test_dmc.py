@@ -144,3 +144,25 @@ def test_the_frame_sized_offscreen_buffer_renders_the_models_default_buffers_fra
     theirs = np.ascontiguousarray(wide.render().transpose(2, 0, 1))
     wide.close()
     assert np.array_equal(ours, theirs)
+
+
+def test_the_plans_action_sizes_are_the_loaded_envs():
+    """envs.dmc.ACTION_DIMS, what plans size replay and networks with, against every DMC
+    protocol task's loaded env (dm_control's action_spec)."""
+    import tomllib
+    from pathlib import Path
+
+    from dm_control import manipulation, suite
+
+    from envs.dmc import MANIPULATION, action_dim
+
+    tasks = set()
+    for name in ("drqv2", "drq", "rad"):
+        proto = tomllib.loads((Path(__file__).resolve().parents[2] / "protocols" / f"{name}.toml").read_text())
+        tasks |= set(proto["tasks"])
+    assert len(tasks) >= 20
+    for task in sorted(tasks):
+        env = manipulation.load(MANIPULATION[task], seed=0) if task in MANIPULATION else suite.load(*split_task(task))
+        assert action_dim(task) == env.action_spec().shape[0], task
+    with pytest.raises(ValueError, match="no action size known for 'swimmer_swimmer6'"):
+        action_dim("swimmer_swimmer6")
