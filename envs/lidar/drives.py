@@ -250,9 +250,18 @@ def cached_drive(seed: int, cfg: SceneConfig, name: str = "", cache_dir: Path | 
         return Drive(gt=z["gt"], origin=z["origin"], voxel_size=float(z["voxel_size"]), poses=z["poses"], name=name)
     drive = generate_drive(seed, cfg, name)
     cache_dir.mkdir(parents=True, exist_ok=True)
+    # harness.records.write_bytes_atomic's idiom (envs sit below harness): a unique .tmp, fsync,
+    # rename; a failed or interrupted write leaves no .tmp, and the drive is regenerated next time
     tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, gt=drive.gt, origin=drive.origin, voxel_size=drive.voxel_size, poses=drive.poses)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, gt=drive.gt, origin=drive.origin, voxel_size=drive.voxel_size, poses=drive.poses)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return drive
 
 
