@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike
 
 from reports import inference as I
 from reports.inference import Interval, Reference
+from reports.numbers import fmt
 
 Verdict = Literal["replicated", "not_replicated", "inconclusive"]
 REPLICATED: Verdict = "replicated"
@@ -128,23 +129,10 @@ def withhold_underpowered(res: CheckResult, power: float | None, seeds: int, goa
 # ----------------------------------------------------------------------------- formatting
 
 
-def _fmt(x: float) -> str:
-    if x is None or math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    ax = abs(x)
-    if ax >= 1e6:
-        return f"{x / 1e6:.3g}M"
-    if ax >= 1e4:
-        return f"{x / 1e3:.4g}k"
-    return f"{x:.4g}"
-
-
 def _end(x: float, open_: bool = False, budget: float | None = None) -> str:
     if math.isinf(x) and x > 0 and budget is not None:
-        return f">{_fmt(budget)}"
-    return (">" if open_ else "") + _fmt(x)
+        return f">{fmt(budget)}"
+    return (">" if open_ else "") + fmt(x)
 
 
 def _interval(iv: Interval, budget: float | None = None) -> str:
@@ -152,7 +140,7 @@ def _interval(iv: Interval, budget: float | None = None) -> str:
 
 
 def _band(lo: float, hi: float) -> str:
-    return f">= {_fmt(lo)}" if math.isinf(hi) else f"[{_fmt(lo)}, {_fmt(hi)}]"
+    return f">= {fmt(lo)}" if math.isinf(hi) else f"[{fmt(lo)}, {fmt(hi)}]"
 
 
 def _diverged_note(accounts: tuple[SeedAccount, ...]) -> str:
@@ -266,7 +254,7 @@ def _judge(est: _Estimate, own: Interval, accounts: tuple[SeedAccount, ...], use
         return result(INCONCLUSIVE, f"{est.ours}: {iv.kind}" + diverged + f"; at least {more} more "
                       f"seed{'s' if more != 1 else ''} needed", more)
     if math.isinf(iv.hi) and est.budget_at is not None and est.budget_at < m_hi:
-        reason = (f"{est.ours} straddles {est.judged}: the runs' budget ({_fmt(est.budget)}) stops short of "
+        reason = (f"{est.ours} straddles {est.judged}: the runs' budget ({fmt(est.budget)}) stops short of "
                   "deciding, the median may lie beyond it")
         return result(INCONCLUSIVE, reason + diverged)
     more = _more_seeds(own.n, None if est.plug_in is None else
@@ -317,16 +305,16 @@ def value_check(samples: ArrayLike, expected: float | Reference, band: tuple[flo
             plug = (lambda n2: I.welch_from_moments(own.value, sd, n2, ref)) if x.size > 1 else None
         else:
             iv, plug = I.median_difference_interval(x, None, ref), None
-        judged = (f"the margin [{_fmt(d_lo)}, {_fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's "
-                  f"{_fmt(ref.value)})")
-        ours = f"ours - paper {_fmt(iv.value)} {_interval(iv)} ({stat} {_fmt(own.value)})"
+        judged = (f"the margin [{fmt(d_lo)}, {fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's "
+                  f"{fmt(ref.value)})")
+        ours = f"ours - paper {fmt(iv.value)} {_interval(iv)} ({stat} {fmt(own.value)})"
         est = _Estimate(iv, (d_lo, d_hi), judged, ours, plug, (iv.value, iv.lo, iv.hi))
     else:
         sd = float(x.std(ddof=1)) if x.size > 1 else math.nan
         plug = (lambda n2: I.t_from_moments(own.value, sd, n2)) if statistic == "mean" and x.size > 1 else None
         note = "" if ref.has_spread or statistic == "median" else "; the paper publishes no spread, its value taken as exact"
-        judged = f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}{note}"
-        est = _Estimate(own, (b_lo, b_hi), judged, f"{stat} {_fmt(own.value)} {_interval(own)}", plug)
+        judged = f"the band {_band(b_lo, b_hi)} around the paper's {fmt(ref.value)}{note}"
+        est = _Estimate(own, (b_lo, b_hi), judged, f"{stat} {fmt(own.value)} {_interval(own)}", plug)
     return _judge(est, own, _accounts(account, x.size), (int(x.size),), min_seeds)
 
 
@@ -337,8 +325,8 @@ def at_least_check(samples: ArrayLike, threshold: float, statistic: str = "mean"
     own = _own_interval(x, statistic)
     sd = float(x.std(ddof=1)) if x.size > 1 else math.nan
     plug = (lambda n2: I.t_from_moments(own.value, sd, n2)) if statistic == "mean" and x.size > 1 else None
-    est = _Estimate(own, (float(threshold), math.inf), f">= {_fmt(threshold)}",
-                    f"{statistic} {_fmt(own.value)} {_interval(own)}", plug)
+    est = _Estimate(own, (float(threshold), math.inf), f">= {fmt(threshold)}",
+                    f"{statistic} {fmt(own.value)} {_interval(own)}", plug)
     return _judge(est, own, _accounts(account, x.size), (int(x.size),), min_seeds)
 
 
@@ -354,8 +342,8 @@ def ratio_check(a_samples: ArrayLike, b_samples: ArrayLike, expected_ratio: floa
     iv = I.fieller_interval(a, b)
     b_lo, b_hi = min(band), max(band)
     accounts = _accounts(account_a, a.size) + _accounts(account_b, b.size)
-    est = _Estimate(iv, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(expected_ratio)}",
-                    f"mean {names[0]} / mean {names[1]} {_fmt(iv.value)} {_interval(iv)}")
+    est = _Estimate(iv, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {fmt(expected_ratio)}",
+                    f"mean {names[0]} / mean {names[1]} {fmt(iv.value)} {_interval(iv)}")
     return _judge(est, iv, accounts, (int(a.size), int(b.size)), min_seeds)
 
 
@@ -372,8 +360,8 @@ def steps_ratio_check(a: list[tuple[float, bool]], b: list[tuple[float, bool]], 
     if (ca or cb) and res.verdict != INCONCLUSIVE:
         which = "; ".join(f"{k} of {n} {arm} runs" for k, n, arm in ((ca, len(a), names[0]), (cb, len(b), names[1])) if k)
         bound = "a lower bound on" if not cb else "an upper bound on" if not ca else "no bound on"
-        reason = (f"{which} never reached {_fmt(threshold)} and count at the budget, so the ratio "
-                  f"{_fmt(res.value)} is {bound} the true one (paper {_fmt(expected_ratio)})")
+        reason = (f"{which} never reached {fmt(threshold)} and count at the budget, so the ratio "
+                  f"{fmt(res.value)} is {bound} the true one (paper {fmt(expected_ratio)})")
         res = replace(res, verdict=INCONCLUSIVE, reason=reason)
     return res
 
@@ -394,7 +382,7 @@ def ordering_check(a_samples: ArrayLike, b_samples: ArrayLike, names: tuple[str,
     p_gt = I.rank_test_greater(a, b, seed) if n else math.nan
     p_lt = I.rank_test_greater(b, a, seed) if n else math.nan
     kind = f"exact one-sided Mann-Whitney test at {ALPHA:.0%} each way"
-    ours = f"P({name_a} > {name_b}) {_fmt(poi)} (one-sided p {_fmt(p_gt)}, {a.size} vs {b.size} seeds)"
+    ours = f"P({name_a} > {name_b}) {fmt(poi)} (one-sided p {fmt(p_gt)}, {a.size} vs {b.size} seeds)"
     judged = f"{name_a} > {name_b} at p <= {ALPHA:g}"
 
     def result(verdict: Verdict, reason: str) -> CheckResult:
@@ -417,7 +405,7 @@ def ordering_check(a_samples: ArrayLike, b_samples: ArrayLike, names: tuple[str,
         if len(accounts) > 1 and accounts[1].diverged:
             return result(INCONCLUSIVE, f"{ours}, {name_b} ahead, but {name_b} has diverged seeds counted at a "
                           "best case" + diverged)
-        return result(NOT_REPLICATED, f"{ours}: {name_b} beats {name_a} (p {_fmt(p_lt)})" + diverged)
+        return result(NOT_REPLICATED, f"{ours}: {name_b} beats {name_a} (p {fmt(p_lt)})" + diverged)
     return result(INCONCLUSIVE, f"{ours}: no ordering shown either way" + diverged)
 
 
@@ -444,7 +432,7 @@ def steps_to_threshold_check(values: ArrayLike, censored: ArrayLike, expected: f
     t, c = t[keep], c[keep]
     b_lo, b_hi = min(band), max(band)
     k = int(c.sum())
-    cens = f", {k} of {t.size} seeds censored at >{_fmt(budget)}" if k else ""
+    cens = f", {k} of {t.size} seeds censored at >{fmt(budget)}" if k else ""
     accounts = _accounts(account, t.size)
     if statistic == "mean" and not k:
         own = I.t_interval(t)
@@ -455,8 +443,8 @@ def steps_to_threshold_check(values: ArrayLike, censored: ArrayLike, expected: f
             lo, hi = I.t_from_moments(own.value, sd, n2)
             return max(lo, 0.0), hi
 
-        est = _Estimate(own, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}",
-                        f"mean steps {_fmt(own.value)} {_interval(own)}", plug if t.size > 1 else None)
+        est = _Estimate(own, (b_lo, b_hi), f"the band {_band(b_lo, b_hi)} around the paper's {fmt(ref.value)}",
+                        f"mean steps {fmt(own.value)} {_interval(own)}", plug if t.size > 1 else None)
         return replace(_judge(est, own, accounts, (int(t.size),), min_seeds, higher_is_better=False), censored=0)
     # A median, or a mean with censored seeds: their steps are unknown, so the median decides.
     instead = "; the mean of censored steps is unknown, so the median decides" if statistic == "mean" else ""
@@ -465,12 +453,12 @@ def steps_to_threshold_check(values: ArrayLike, censored: ArrayLike, expected: f
     if ref.samples:
         iv = I.median_difference_interval(t, c, ref)
         d_lo, d_hi = b_lo - ref.value, b_hi - ref.value
-        judged = (f"the margin [{_fmt(d_lo)}, {_fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's median "
-                  f"{_fmt(ref.value)})")
+        judged = (f"the margin [{fmt(d_lo)}, {fmt(d_hi)}] (band {_band(b_lo, b_hi)} around the paper's median "
+                  f"{fmt(ref.value)})")
         ours = f"median steps {value}{cens}{instead}; ours - paper {_interval(iv)}"
         est = _Estimate(iv, (d_lo, d_hi), judged, ours, None, (iv.value, iv.lo, iv.hi), budget, budget - ref.value)
     else:
-        judged = f"the band {_band(b_lo, b_hi)} around the paper's {_fmt(ref.value)}"
+        judged = f"the band {_band(b_lo, b_hi)} around the paper's {fmt(ref.value)}"
         est = _Estimate(own, (b_lo, b_hi), judged, f"median steps {value} {_interval(own, budget)}{cens}{instead}",
                         None, None, budget, budget)
     return replace(_judge(est, own, accounts, (int(t.size),), min_seeds, higher_is_better=False), censored=k)
@@ -481,11 +469,11 @@ def display(res: CheckResult, budget: float | None = None) -> str:
     interval: where there is no value or no interval it says why ('no seed with a value',
     '63.2 (1 seed: no interval)')."""
     if math.isinf(res.value) and res.value > 0:
-        return f">{_fmt(budget)}" if budget is not None else "beyond the budget"
+        return f">{fmt(budget)}" if budget is not None else "beyond the budget"
     if math.isnan(res.value):
         return "no value (no seed reached these frames)" if res.seeds == 0 else "no value"
     lo, hi = res.ci95
     if math.isnan(lo) or math.isnan(hi) or (math.isinf(lo) and math.isinf(hi)):
         why = f"{res.seeds} seed{'s' if res.seeds != 1 else ''}: no interval" if res.seeds < 2 else "no interval"
-        return f"{_fmt(res.value)} ({why})"
-    return f"{_fmt(res.value)} [{_end(lo)}, {_end(hi, budget=budget)}]"
+        return f"{fmt(res.value)} ({why})"
+    return f"{fmt(res.value)} [{_end(lo)}, {_end(hi, budget=budget)}]"

@@ -18,6 +18,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 from reports import variants, versions
+from reports.numbers import fmt
 
 
 @dataclass
@@ -54,17 +55,6 @@ VIDEO_INLINE_BYTES = 1 << 20
 hundred KB; a larger one is linked by its relative path."""
 VIDEO_INLINE_TOTAL = 8 << 20
 """...and at most 8 MiB of video inline per report (about 11 MiB as base64); later ones are linked."""
-
-
-def fmt(x, digits=4) -> str:
-    if x is None:
-        return "n/a"
-    x = float(x)
-    if not math.isfinite(x):
-        return str(x)
-    if abs(x) >= 1e4 and float(x).is_integer():
-        return f"{x / 1e3:g}k"
-    return f"{x:.{digits}g}"
 
 
 def first_line(report: dict) -> str:

@@ -715,10 +715,6 @@ def _inline_videos(tier_dir: Path, clips: list[dict]) -> dict[str, bytes]:
     return out
 
 
-def _fmt(x, digits=4) -> str:
-    return render.fmt(x, digits)
-
-
 def render_md(report: dict, charts: dict[str, str]) -> str:
     """report.md: reports/render.py's sections (``charts``: task -> chart file under report_svg/)."""
     return render.to_md(report, charts)

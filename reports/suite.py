@@ -34,7 +34,8 @@ import numpy as np
 import scipy.stats
 
 from reports import inference as I
-from reports.checks import INCONCLUSIVE, NOT_REPLICATED, REPLICATED, SeedAccount, _fmt
+from reports.checks import INCONCLUSIVE, NOT_REPLICATED, REPLICATED, SeedAccount
+from reports.numbers import fmt
 
 MARGIN = 0.15
 """Equivalence margin on the mean P(ours > paper): 0.5 +- 0.15 is a shift of about 0.55 paper
@@ -326,7 +327,7 @@ def verdict(arm: str, budget: str, tasks: list[TaskData], seed: int = 0, redraws
                            f"Holm over {len(good)} tasks at {GUARD_ALPHA:.1%})")
     if nums.consistency_fires:
         guard_notes.append(f"the tasks' differences are larger than the paper's own seeds make (consistency "
-                           f"{_fmt(nums.q)} > {_fmt(nums.q_critical)}, p {nums.q_p:.3g})")
+                           f"{fmt(nums.q)} > {fmt(nums.q_critical)}, p {nums.q_p:.3g})")
     rule = decide(nums)
     div = (f"; diverged seeds counted at their last finite evaluation on {_names(diverged)}" if diverged else "")
     if problems:
@@ -371,14 +372,14 @@ def _task_row(t: TaskData, nums: SuiteNumbers, i: int, tasks: int) -> dict:
     mdd = detectable(float(nums.se_diff[i]), float(nums.df[i]), tasks)
     if nums.differ[i]:
         label = "differs"
-        reason = f"ours - paper {_fmt(d)} (Welch-Hsu p {nums.p[i]:.3g}, Holm {nums.p_holm[i]:.3g} <= {GUARD_ALPHA:g})"
+        reason = f"ours - paper {fmt(d)} (Welch-Hsu p {nums.p[i]:.3g}, Holm {nums.p_holm[i]:.3g} <= {GUARD_ALPHA:g})"
     elif m_lo <= lo and hi <= m_hi:
         label = "equivalent within the band"
-        reason = f"ours - paper {_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}] (90%) inside the margin [{_fmt(m_lo)}, {_fmt(m_hi)}]"
+        reason = f"ours - paper {fmt(d)} [{fmt(lo)}, {fmt(hi)}] (90%) inside the margin [{fmt(m_lo)}, {fmt(m_hi)}]"
     else:
         label = "consistent: no difference shown"
-        reason = (f"ours - paper {_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}] (90%); the smallest difference detectable at "
-                  f"{POWER:.0%} power at these seeds is {_fmt(mdd)} points")
+        reason = (f"ours - paper {fmt(d)} [{fmt(lo)}, {fmt(hi)}] (90%); the smallest difference detectable at "
+                  f"{POWER:.0%} power at these seeds is {fmt(mdd)} points")
     return {"verdict": label, "reason": reason, "p_beats": float(nums.a[i]), "difference": _num(d),
             "ci90": [_num(lo), _num(hi)], "margin": [_num(m_lo), _num(m_hi)], "p_value": _num(nums.p[i]),
             "p_holm": _num(nums.p_holm[i]), "detectable_80": _num(mdd)}

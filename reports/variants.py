@@ -31,6 +31,7 @@ from collections import defaultdict
 import numpy as np
 
 from reports import checks, inference, stats
+from reports.numbers import fmt
 
 MIN_SEEDS = 2
 """Finished seeds each side needs before a comparison is made (the report's checks' default)."""
@@ -171,10 +172,6 @@ def _p_less(a: np.ndarray, b: np.ndarray, seed: int) -> float | None:
     return float(inference.rank_test_greater(b, a, seed)) if a.size and b.size else None
 
 
-def _fmt(x, digits: int = 3) -> str:
-    return "n/a" if x is None or not math.isfinite(float(x)) else f"{float(x):.{digits}g}"
-
-
 INTRO = ("Arms made with `--set` or `--arm-file`: not the paper's, so no protocol check reads them. Each is "
          "compared with its base arm at the frames both reached, by the report's ordering rule (better or worse "
          "only when a one-sided Mann-Whitney test shows it at 5%; too few seeds when the counts cannot), with "
@@ -194,17 +191,17 @@ def table(rows: list[dict]) -> tuple[list[list[str]], list[str]]:
             continue
         if r["verdict"] == "too few seeds":
             out.append([r["arm"], r["task"], str(r["frames"]), f"{len(r['seeds'])} ({len(r['base_seeds'])})",
-                        f"{_fmt(r['mean'], 4)} ({_fmt(r['base_mean'], 4)})", "n/a (too few seeds)", r["verdict"],
+                        f"{fmt(r['mean'], 4)} ({fmt(r['base_mean'], 4)})", "n/a (too few seeds)", r["verdict"],
                         "n/a (too few seeds)", r["reason"]])
             continue
         p, s = r["probability_of_improvement"], r["steps_to_threshold_ratio"]
-        poi = (f"{_fmt(p['value'], 2)} [{_fmt(p['ci95'][0], 2)}, {_fmt(p['ci95'][1], 2)}]" if p["ci95"][0] is not None
-               else f"{_fmt(p['value'], 2)} (no interval: every resample agrees)")
-        ratio = f"{_fmt(s['value'])} [{_fmt(s['ci95'][0])}, {_fmt(s['ci95'][1])}]" + (f" ({s['note']})" if s["note"] else "")
+        poi = (f"{fmt(p['value'], 2)} [{fmt(p['ci95'][0], 2)}, {fmt(p['ci95'][1], 2)}]" if p["ci95"][0] is not None
+               else f"{fmt(p['value'], 2)} (no interval: every resample agrees)")
+        ratio = f"{fmt(s['value'], 3)} [{fmt(s['ci95'][0], 3)}, {fmt(s['ci95'][1], 3)}]" + (f" ({s['note']})" if s["note"] else "")
         out.append([r["arm"], r["task"], str(r["frames"]), f"{len(r['seeds'])} ({len(r['base_seeds'])})",
-                    f"{_fmt(r['mean'], 4)} ({_fmt(r['base_mean'], 4)})",
+                    f"{fmt(r['mean'], 4)} ({fmt(r['base_mean'], 4)})",
                     poi, r["verdict"], ratio,
-                    f"{_fmt(s['threshold'], 4)} ({s['threshold_from']})"])
+                    f"{fmt(s['threshold'], 4)} ({s['threshold_from']})"])
     notes = [f"{r['arm']}/{r['task']}: left out (failed or no evaluation) derived seeds {r['left_out']['derived']}, "
              f"base seeds {r['left_out']['base']}" for r in rows if r["left_out"]["derived"] or r["left_out"]["base"]]
     return out, notes
