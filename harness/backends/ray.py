@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 from types import ModuleType
 
 from harness.backends.base import BackendOptions, BackendUnavailable, Job, limit_threads
@@ -23,13 +26,39 @@ PROBE_TIMEOUT_S = 5.0
 dead address for minutes)."""
 
 
+def cluster_file() -> Path:
+    """Where a running Ray head records its address, which ``ray.init(address="auto")`` reads."""
+    return Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+
+
+def _auto_address() -> tuple[str | None, str]:
+    """The address "auto" stands for, and where it came from: ``RAY_ADDRESS``, else the cluster
+    file a head left (a stale one makes ray.init retry a dead head for minutes); None when
+    neither says (ray.init then fails at once: no running instance)."""
+    env = os.environ.get("RAY_ADDRESS")
+    if env and env != "auto":
+        return env, "RAY_ADDRESS"
+    try:
+        recorded = cluster_file().read_text().split()
+    except OSError:
+        return None, ""
+    return (recorded[0], str(cluster_file())) if recorded else (None, "")
+
+
 def _unanswered(address: str | None, timeout_s: float = PROBE_TIMEOUT_S) -> str | None:
     """Why nothing answers at a ``host:port`` or ``ray://host:port`` address, in a few words;
-    None when its port accepts a connection, or for no address or "auto" (ray.init decides)."""
+    None when its port accepts a connection, or for no address (a new local cluster). "auto" is
+    probed at the address it stands for (``_auto_address``)."""
     import socket
 
-    if not address or address == "auto":
+    if not address:
         return None
+    source = ""
+    if address == "auto":
+        address, source = _auto_address()
+        if address is None:
+            return None
+        source = f" (--ray-address auto, from {source})"
     hostport = address.split("://", 1)[-1].rsplit("/", 1)[0]
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
@@ -38,9 +67,9 @@ def _unanswered(address: str | None, timeout_s: float = PROBE_TIMEOUT_S) -> str 
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
             return None
     except socket.timeout:
-        return f"nothing answers at {host}:{port} within {timeout_s:g} s"
+        return f"nothing answers at {host}:{port} within {timeout_s:g} s{source}"
     except OSError as e:
-        return f"nothing answers at {host}:{port}: {e.strerror or e}"
+        return f"nothing answers at {host}:{port}: {e.strerror or e}{source}"
 
 
 def run_ray(jobs: list[Job], fn: Callable[[Job], str], options: BackendOptions,

@@ -354,5 +354,23 @@ def test_a_ray_address_is_probed_in_seconds_a_live_cluster_answers_a_dead_one_is
     assert _unanswered("auto") is None and _unanswered(None) is None
 
 
+def test_auto_is_probed_where_it_points_a_stale_cluster_file_is_refused_in_seconds(tmp_path, monkeypatch) -> None:
+    """ray.init("auto") over a cluster file left by a dead head retried for over 35 s here; the
+    sweep probes the recorded address first and names the file."""
+    from harness.backends import ray as backend
+
+    recorded = tmp_path / "ray" / "ray_current_cluster"
+    monkeypatch.setattr(backend, "cluster_file", lambda: recorded)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert backend._unanswered("auto") is None  # no file: ray.init says at once that none runs
+    recorded.parent.mkdir()
+    recorded.write_text("127.0.0.1:1\n")
+    t0 = time.monotonic()
+    why = backend._unanswered("auto", timeout_s=3)
+    assert why.startswith("nothing answers at 127.0.0.1:1") and str(recorded) in why and time.monotonic() - t0 < 5
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:2")
+    assert "127.0.0.1:2" in backend._unanswered("auto", timeout_s=3) and "RAY_ADDRESS" in backend._unanswered("auto")
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))
