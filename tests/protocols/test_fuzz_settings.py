@@ -266,3 +266,68 @@ def test_a_sample_of_values_that_plan_runs_to_a_finished_record(kv, tmp_path_fac
     assert len(rows) == len(range(0, 60, every)) + 1, (sets[-1], rows)
     if status == "ok":
         assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
+
+
+TINY = {
+    "lidar": (20, {"run": {"eval_every_frames": 10, "eval_episodes": 1, "checkpoint_every_frames": 10},
+                   "env": {"val_frames": 10, "train_frames": [10, 20], "n_train_drives": 1}}),
+    "droq-driving": (40, {"run": {"eval_every_frames": 20, "eval_episodes": 1, "seed_frames": 20, "random_steps": 20,
+                                  "checkpoint_every_frames": 20},
+                          "agent": {"batch_size": 8, "hidden": 8}, "env": {"max_episode_steps": 10}}),
+}
+"""Budget and toy settings of one tiny real run per surface (20 lidar env steps on one 10-20
+frame drive; 40 driving steps in 10-step episodes), the sampled value on top."""
+
+
+def tiny_values(name: str) -> list[tuple[str, str, object]]:
+    """(section, key, value) of the surface's ranged env and agent keys: the low end of each range,
+    one above it, and the value the run has now (what plans and stays cheap)."""
+    paper, tier, arm, task = TARGETS[name]
+    _, runs = sweep.plan(PAPERS[paper], tier, "/nonexistent", arms=[arm], tasks=[task], seeds=(0,))
+    now = {(s.section, s.key): s.value for s in settable.settings_of(PAPERS[paper], runs[0].spec)}
+    out = []
+    for section, key, bounds in surface(paper, tier, arm, task):
+        if section not in ("env", "agent") or bounds is None or key in TINY[name][1].get(section, {}):
+            continue
+        lo, hi = bounds
+        for v in sorted({x for x in (lo, min(hi, lo + 1), now.get((section, key))) if x is not None}, key=str):
+            out.append((section, key, v))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(TINY))
+def test_a_sample_of_the_lidar_and_driving_values_runs_to_a_finished_record(name, tmp_path_factory):
+    """The fuzz above plans every value of these surfaces; here a few of them run for real (issue
+    30, item 2): each ends in a finished record with finite returns, or is refused at plan time
+    with one line."""
+    paper, tier, arm, task = TARGETS[name]
+    budget, toy = TINY[name]
+    proto = PAPERS[paper].protocol()
+    ran = []
+
+    @settings(max_examples=3, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    @given(st.sampled_from(tiny_values(name)))
+    def check(kv):
+        section, key, value = kv
+        out = tmp_path_factory.mktemp("run")
+        sets = [f"{s}.{k}={toml(v)}" for s, t in toy.items() for k, v in t.items()] + [f"{section}.{key}={toml(value)}"]
+        try:
+            var = variants.from_cli(proto, sets, None)
+            _, runs = sweep.plan(PAPERS[paper], tier, str(out), budget=budget, seeds=(0,), arms=[arm], tasks=[task],
+                                 variant=var)
+        except (sweep.RunError, ValueError) as e:  # refused before any run: one line, as the CLI prints it
+            assert "\n" not in str(e), (sets[-1], str(e))
+            return
+        run = next(r for r in runs if r.spec.derived)
+        with alarm(180):
+            status = execute(run.spec, PAPERS[paper].build_trainer, quiet=True)
+        done = json.loads((Path(run.spec.run_dir) / "done.json").read_text())
+        assert status == done["status"] and status in ("ok", "diverged"), (sets[-1], done.get("reason"))
+        if status == "ok":
+            assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
+        ran.append((sets[-1], status))
+
+    check()
+    assert ran, "every sampled value was refused: the sample ran nothing"
+    print(ran)
