@@ -24,13 +24,19 @@ import numpy as np
 DRQV2_ENV, REDQ_ENV = "DRQV2_OFFICIAL", "REDQ_OFFICIAL"
 
 
+MARKS = {DRQV2_ENV: "drqv2.py", REDQ_ENV: os.path.join("redq", "algos", "redq_sac.py")}
+"""The file a checkout must hold for the bench to import it."""
+
+
 def where(var: str) -> str | None:
     """The checkout ``var`` names, or None (the bench then says how to add the official row)."""
     path = os.environ.get(var)
-    return path if path and os.path.isdir(path) else None
+    return path if path and os.path.isfile(os.path.join(path, MARKS[var])) else None
 
 
 def missing(var: str, repo: str) -> dict[str, str]:
+    if os.environ.get(var):
+        return {"official": f"not run: {var}={os.environ[var]} holds no {MARKS[var]} (a checkout of {repo})"}
     return {"official": f"not run: set {var} to a checkout of {repo} to time it beside ours"}
 
 

@@ -85,6 +85,9 @@ def test_the_official_drqv2_loads_unchanged_with_stand_ins_for_what_it_never_cal
     monkeypatch.setenv(official.DRQV2_ENV, str(tmp_path))
     agent = official.drqv2_agent(official.where(official.DRQV2_ENV))
     assert agent.kw["obs_shape"] == (9, 84, 84) and agent.kw["lr"] == 1e-4 and agent.kw["hidden_dim"] == 1024
+    monkeypatch.setenv(official.DRQV2_ENV, str(tmp_path / "nosuch"))
+    assert official.where(official.DRQV2_ENV) is None
+    assert "holds no drqv2.py" in official.missing(official.DRQV2_ENV, "facebookresearch/drqv2")["official"]
     monkeypatch.delenv(official.DRQV2_ENV)
     assert official.where(official.DRQV2_ENV) is None
     assert "DRQV2_OFFICIAL" in json.dumps(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
