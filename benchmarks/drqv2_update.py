@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import statistics
 import time
 from collections.abc import Callable
@@ -98,7 +97,7 @@ def variants(device: str, quick: bool, glibc: bool) -> dict[str, tuple[Any, Call
         for name in ("encoder", "actor", "critic"):
             setattr(fused, f"{name}_opt", torch.optim.Adam(getattr(fused, name).parameters(), lr=base.lr, fused=True))
         out["fp32_fused_adam"] = (fused, none, None)
-        if not quick and shutil.which(os.environ.get("CXX", "g++")) and device == "cpu":
+        if not quick and isa.can_compile() and device == "cpu":
             compiled = DrQv2Agent((9, 84, 84), 1, base, seed=0)
             compiled.encoder = torch.compile(compiled.encoder)
             out["fp32_compiled"] = (compiled, none, None)

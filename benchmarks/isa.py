@@ -64,6 +64,13 @@ def has_bf16() -> bool:
     return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
+def can_compile() -> bool:
+    """Whether ``torch.compile``'s CPU backend has a C++ compiler to call here."""
+    import shutil
+
+    return shutil.which(os.environ.get("CXX", "g++")) is not None
+
+
 NO_BF16 = "not run: this CPU has no bf16 instructions (oneDNN emulates them, 10-20x slower than fp32)"
 
 

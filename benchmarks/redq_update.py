@@ -28,7 +28,6 @@ profiler's top rows.
 from __future__ import annotations
 
 import os
-import shutil
 import statistics
 import time
 from dataclasses import replace
@@ -145,7 +144,7 @@ def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool) -> dict[st
             opt = getattr(foreach, name)
             setattr(foreach, name, torch.optim.Adam(opt.param_groups[0]["params"], lr=redq_cfg.lr, foreach=True))
         out["redq_foreach_adam"] = (foreach, 20, None)
-        if not quick and shutil.which(os.environ.get("CXX", "g++")):
+        if not quick and isa.can_compile():
             compiled = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
             compiled.critic, compiled.critic_target = torch.compile(compiled.critic), torch.compile(compiled.critic_target)
             out["redq_compiled"] = (compiled, 20, None)
