@@ -105,20 +105,8 @@ def variants(device: str, quick: bool, glibc: bool) -> dict[str, tuple[Any, Call
         if device != "cpu" or isa.has_bf16():
             out["bf16_autocast"] = (DrQv2Agent((9, 84, 84), 1, replace(base, autocast_bf16=True), seed=0), none, None)
     if device == "cpu" and official.where(official.DRQV2_ENV):
-        out["official"] = (OfficialUpdate(official.where(official.DRQV2_ENV)), none, None)
+        out["official"] = (official.DrQv2Official(official.where(official.DRQV2_ENV)), none, None)
     return out
-
-
-class OfficialUpdate:
-    """facebookresearch/drqv2's ``DrQV2Agent.update``, fed batches drawn from our replay."""
-
-    def __init__(self, path: str) -> None:
-        self.agent, self.batches = official.drqv2_agent(path), None
-
-    def update(self, replay: Replay, step: int) -> dict:
-        if self.batches is None:
-            self.batches = official.drqv2_batches(replay)
-        return self.agent.update(self.batches, step)
 
 
 def time_updates(replay: Replay, learners: dict, rounds: int, repeats: int, progress=None) -> dict[str, list[float]]:

@@ -26,7 +26,7 @@ CAPS: dict[str, dict[str, str]] = {
     "native": {},
     "avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2"},
 }
-CAP_VARS = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA")
+CAP_VARS = tuple(CAPS["avx2"])
 ALLOCATOR = "REPLICATE_BENCH_ALLOCATOR"
 
 
@@ -74,14 +74,6 @@ def can_compile() -> bool:
 NO_BF16 = "not run: this CPU has no bf16 instructions (oneDNN emulates them, 10-20x slower than fp32)"
 
 
-def native_is_avx2() -> bool:
-    """Whether this machine's own ATen ISA is AVX2, asked of a child (this process may be capped)."""
-    env = {k: v for k, v in os.environ.items() if k not in CAP_VARS}
-    r = subprocess.run([sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],
-                       env=env, capture_output=True, text=True, timeout=120)
-    return r.stdout.strip() == "AVX2"
-
-
 def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...] = ("tuned",),
                  progress=None) -> dict[str, Any]:
     """``module.measure(**kwargs)`` under each ISA cap (and each allocator), one child apiece:
@@ -89,7 +81,8 @@ def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...
     ``kernels``, the ISAs that actually ran."""
     out: dict[str, Any] = {}
     for isa, caps in CAPS.items():
-        if isa == "avx2" and native_is_avx2():
+        native = next(iter(out.get("native", {}).values()), {})
+        if isa == "avx2" and native.get("kernels", {}).get("aten") == "AVX2":
             out[isa] = {"same_as": "native", "why": "this machine's own ISA is AVX2: a capped run runs the same kernels"}
             if progress is not None:
                 progress(f"{isa}", {"same_as": "native"})

@@ -73,6 +73,18 @@ def drqv2_batches(replay, pool: int = 4) -> Iterator[tuple[np.ndarray, ...]]:
         i += 1
 
 
+class DrQv2Official:
+    """``DrQV2Agent.update`` (``drqv2_agent``), fed batches drawn once from the replay it is handed."""
+
+    def __init__(self, path: str) -> None:
+        self.agent, self.batches = drqv2_agent(path), None
+
+    def update(self, replay: Any, step: int) -> dict:
+        if self.batches is None:
+            self.batches = drqv2_batches(replay)
+        return self.agent.update(self.batches, step)
+
+
 class _NoLogger:
     def store(self, **kw: Any) -> None:
         pass

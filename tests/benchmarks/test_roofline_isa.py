@@ -30,10 +30,12 @@ def test_a_capped_child_reports_the_isa_that_ran(monkeypatch):
     assert seen == ["native tuned", "native glibc", "default tuned", "default glibc"]
 
 
-def test_the_avx2_cap_is_skipped_only_where_the_machine_is_avx2(monkeypatch):
-    monkeypatch.setattr(isa, "native_is_avx2", lambda: True)
-    monkeypatch.setattr(isa, "CAPS", {"avx2": isa.CAPS["avx2"]})
-    assert isa.measure_each(__name__, {}, ("tuned",))["avx2"]["same_as"] == "native"
+def test_the_avx2_cap_is_skipped_only_where_the_machine_is_avx2():
+    out = isa.measure_each(__name__, {}, ("tuned",))
+    native_avx2 = out["native"]["tuned"]["kernels"]["aten"] == "AVX2"
+    assert ("same_as" in out["avx2"]) == native_avx2
+    if not native_avx2:
+        assert out["avx2"]["tuned"]["kernels"]["aten"] == "AVX2"
 
 
 def test_summary_sets_ours_against_the_official_update_per_allocator():

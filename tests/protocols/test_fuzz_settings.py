@@ -239,33 +239,41 @@ def small(bounds, default):
 REAL = [k for k in _fields(RunSettings, "run") + _fields(SACConfig, "agent") if k[2] is not None]
 
 
+def run_to_record(paper: str, tier: str, out: Path, budget: int, sets: list[str], refused=(sweep.RunError,),
+                  seconds: int = 120, **where) -> tuple[object, dict] | None:
+    """The derived arm ``sets`` makes, planned and run for real: (its run, done.json) once it has
+    a finished record (ok or diverged, finite final returns when ok), None when ``refused`` at
+    plan time with one line, as the CLI prints it."""
+    try:
+        var = variants.from_cli(PAPERS[paper].protocol(), sets, None)
+        _, runs = sweep.plan(PAPERS[paper], tier, str(out), budget=budget, seeds=(0,), variant=var, **where)
+    except refused as e:
+        assert "\n" not in str(e), (sets[-1], str(e))
+        return None
+    run = next(r for r in runs if r.spec.derived)
+    with alarm(seconds):
+        status = execute(run.spec, PAPERS[paper].build_trainer, quiet=True)
+    done = json.loads((Path(run.spec.run_dir) / "done.json").read_text())
+    assert status == done["status"] and status in ("ok", "diverged"), (sets[-1], done.get("reason"))
+    if status == "ok":
+        assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
+    return run, done
+
+
 @settings(max_examples=4, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(kv=st.sampled_from(REAL).flatmap(lambda k: st.tuples(st.just(k), small(k[2], next(
     f.default for f in dataclasses.fields(RunSettings if k[0] == "run" else SACConfig) if f.name == k[1])))))
 def test_a_sample_of_values_that_plan_runs_to_a_finished_record(kv, tmp_path_factory):
     (section, key, _), value = kv
-    out = tmp_path_factory.mktemp("run")
-    proto = PAPERS["redq"].protocol()
     sets = [f"{s}.{k}={toml(v)}" for s, t in TOY.items() for k, v in t.items() if (s, k) != (section, key)]
     sets.append(f"{section}.{key}={toml(value)}")
-    var = variants.from_cli(proto, sets, None)
-    try:
-        _, runs = sweep.plan(PAPERS["redq"], "ci", str(out), budget=60, seeds=(0,), variant=var)
-    except sweep.RunError as e:  # refused at plan time: one line, as the CLI prints it
-        assert "\n" not in str(e)
+    if (ran := run_to_record("redq", "ci", tmp_path_factory.mktemp("run"), 60, sets)) is None:
         return
-    run = next(r for r in runs if r.spec.derived)
-    with alarm(120):
-        status = execute(run.spec, PAPERS["redq"].build_trainer, quiet=True)
-    d = Path(run.spec.run_dir)
-    done = json.loads((d / "done.json").read_text())
-    assert status == done["status"] and status in ("ok", "diverged"), (sets[-1], done.get("reason"))
-    rows = (d / "eval.csv").read_text().strip().splitlines()[1:]
+    run, _ = ran
+    rows = (Path(run.spec.run_dir) / "eval.csv").read_text().strip().splitlines()[1:]
     every = RunSettings.of(run.spec.settings).eval_every_frames
     assert len(rows) == len(range(0, 60, every)) + 1, (sets[-1], rows)
-    if status == "ok":
-        assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
 
 
 TINY = {
@@ -280,8 +288,9 @@ frame drive; 40 driving steps in 10-step episodes), the sampled value on top."""
 
 
 def tiny_values(name: str) -> list[tuple[str, str, object]]:
-    """(section, key, value) of the surface's ranged env and agent keys: the low end of each range,
-    one above it, and the value the run has now (what plans and stays cheap)."""
+    """(section, key, value) of the surface's ranged env and agent keys: the low end of each range
+    and one above it (what plans and stays cheap), but never the value the run has now, which a
+    derived arm refuses as a repeat of its base."""
     paper, tier, arm, task = TARGETS[name]
     _, runs = sweep.plan(PAPERS[paper], tier, "/nonexistent", arms=[arm], tasks=[task], seeds=(0,))
     now = {(s.section, s.key): s.value for s in settable.settings_of(PAPERS[paper], runs[0].spec)}
@@ -290,7 +299,7 @@ def tiny_values(name: str) -> list[tuple[str, str, object]]:
         if section not in ("env", "agent") or bounds is None or key in TINY[name][1].get(section, {}):
             continue
         lo, hi = bounds
-        for v in sorted({x for x in (lo, min(hi, lo + 1), now.get((section, key))) if x is not None}, key=str):
+        for v in sorted({x for x in (lo, min(hi, lo + 1)) if x is not None and x != now.get((section, key))}, key=str):
             out.append((section, key, v))
     return out
 
@@ -302,7 +311,6 @@ def test_a_sample_of_the_lidar_and_driving_values_runs_to_a_finished_record(name
     with one line."""
     paper, tier, arm, task = TARGETS[name]
     budget, toy = TINY[name]
-    proto = PAPERS[paper].protocol()
     ran = []
 
     @settings(max_examples=3, deadline=None, derandomize=True, database=None,
@@ -310,23 +318,10 @@ def test_a_sample_of_the_lidar_and_driving_values_runs_to_a_finished_record(name
     @given(st.sampled_from(tiny_values(name)))
     def check(kv):
         section, key, value = kv
-        out = tmp_path_factory.mktemp("run")
         sets = [f"{s}.{k}={toml(v)}" for s, t in toy.items() for k, v in t.items()] + [f"{section}.{key}={toml(value)}"]
-        try:
-            var = variants.from_cli(proto, sets, None)
-            _, runs = sweep.plan(PAPERS[paper], tier, str(out), budget=budget, seeds=(0,), arms=[arm], tasks=[task],
-                                 variant=var)
-        except (sweep.RunError, ValueError) as e:  # refused before any run: one line, as the CLI prints it
-            assert "\n" not in str(e), (sets[-1], str(e))
-            return
-        run = next(r for r in runs if r.spec.derived)
-        with alarm(180):
-            status = execute(run.spec, PAPERS[paper].build_trainer, quiet=True)
-        done = json.loads((Path(run.spec.run_dir) / "done.json").read_text())
-        assert status == done["status"] and status in ("ok", "diverged"), (sets[-1], done.get("reason"))
-        if status == "ok":
-            assert math.isfinite(done["final_eval"]["return_mean"]), sets[-1]
-        ran.append((sets[-1], status))
+        if run_to_record(paper, tier, tmp_path_factory.mktemp("run"), budget, sets, (sweep.RunError, ValueError),
+                         180, arms=[arm], tasks=[task]) is not None:
+            ran.append(sets[-1])
 
     check()
     assert ran, "every sampled value was refused: the sample ran nothing"
