@@ -119,17 +119,27 @@ def draw_shifts(batch: int, pad: int, generator: torch.Generator,
     return _randint(0, 2 * pad + 1, (batch, 2), generator, device)
 
 
-def shift_by(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
+def shift_by(x: Tensor, shifts: Tensor, pad: int, method: str | None = None) -> Tensor:
     """Crop ``x`` replicate-padded by ``pad`` at offsets ``shifts`` (dx, dy): the fast shift.
 
     Unlike the rest of this module it keeps the input's dtype (uint8 frames stay uint8), so the
-    encoder's one-pass scaling reads a quarter of the bytes.
+    encoder's one-pass scaling reads a quarter of the bytes. ``method`` names one of
+    ``SHIFT_METHODS``, which give bitwise the same images (``agents.kernels`` times them and
+    ``harness.kernels`` keeps the faster); None is ``default_shift_method``'s for the device.
     """
+    return SHIFT_METHODS[method or default_shift_method(x.device)](x, shifts, pad)
+
+
+def default_shift_method(device: torch.device | str) -> str:
+    """Until measured: one gather kernel beats b slice copies' launches on an accelerator; on a
+    CPU the slices move whole rows, 6 ms against the gather's 21 ms for 256 stacks of 9x84x84
+    (replicate bench augment)."""
+    return "slice-copy" if torch.device(device).type == "cpu" else "gather"
+
+
+def shift_by_slices(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
+    """:func:`shift_by` as the replicate-padded copy and one slice copy per sample."""
     b, _, h, w = x.shape
-    if x.device.type != "cpu":  # one gather kernel beats b launches on an accelerator
-        return shift_by_gather(x, shifts, pad)
-    # On a CPU the replicate-padded copy and a slice copy per sample move whole rows: 6 ms
-    # against the per-pixel gather's 21 ms for 256 stacks of 9x84x84 (replicate bench augment).
     padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
     out = torch.empty_like(x, memory_format=torch.contiguous_format)
     for i, (dx, dy) in enumerate(shifts.tolist()):
@@ -138,9 +148,15 @@ def shift_by(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
 
 
 def shift_by_gather(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
-    """:func:`shift_by` as one per-pixel gather (channels-last out), its path on accelerators."""
+    """:func:`shift_by` as one per-pixel gather (channels-last out)."""
     shifts = shifts.to(x.device)
     return _gather_crop(x, shifts[:, 1] - pad, shifts[:, 0] - pad, x.shape[2], x.shape[3], "replicate")
+
+
+SHIFT_METHODS: dict[str, Callable[[Tensor, Tensor, int], Tensor]] = {
+    "slice-copy": shift_by_slices, "gather": shift_by_gather}
+"""The interchangeable implementations of :func:`shift_by`, bitwise equal
+(tests/agents/test_augment.py holds them to each other on uint8, float32 and float64)."""
 
 
 def shift_by_bilinear(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
@@ -165,14 +181,14 @@ def shift_by_bilinear(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
     return F.grid_sample(x, grid, padding_mode="zeros", align_corners=False)
 
 
-def random_shift(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
+def random_shift(x: Tensor, pad: int, generator: torch.Generator, method: str | None = None) -> Tensor:
     """DrQ / DrQ-v2 random shift (±pad pixels, replicate border) as an integer crop.
 
     Same draws and same images as :func:`random_shift_bilinear`, several times faster (see
     ``benchmarks/augment.py``). DrQ's pad-4-and-crop is this function with pad=4
     (denisyarats/drq ``config.yaml`` ``image_pad: 4``).
     """
-    return shift_by(x, draw_shifts(x.shape[0], pad, generator, x.device), pad)
+    return shift_by(x, draw_shifts(x.shape[0], pad, generator, x.device), pad, method)
 
 
 def random_shift_bilinear(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
@@ -489,28 +505,29 @@ def _check_sizes(names: Sequence[str], image_size: int, pre_size: int | None) ->
                              f" canvas), got pre_size={pre_size}, image_size={image_size}")
 
 
-def _bind(name: str, image_size: int, pad: int) -> Augmentation:
+def _bind(name: str, image_size: int, pad: int, shift_method: str | None) -> Augmentation:
     fn = AUGMENTATIONS[name]
     if name in _SIZED:
         return lambda x, g: fn(x, image_size, g)
     if name == "shift":
-        return lambda x, g: fn(x, pad, g)
+        return lambda x, g: fn(x, pad, g, shift_method)
     return lambda x, g: fn(x, g)
 
 
 def make_augmentation(names: Sequence[str], image_size: int, pre_size: int | None = None,
-                      pad: int = 4) -> Augmentation:
+                      pad: int = 4, shift_method: str | None = None) -> Augmentation:
     """The training augmentation for a protocol: the named augmentations applied in order.
 
     ``image_size`` is what the encoder sees (84 for crop; the canvas, e.g. 108, for translate),
     ``pre_size`` what the env renders (100 for RAD's crop and translate); ``pad`` is the shift
-    amplitude (4 in DrQ and DrQ-v2). Two names give one cell of RAD's pairwise ablation grid.
-    RAD's sampler (utils.py ``sample_rad``) runs crop and cutout before the other augmentations
-    whatever the flag order; here the order given is the order applied.
+    amplitude (4 in DrQ and DrQ-v2), ``shift_method`` its implementation (:func:`shift_by`). Two
+    names give one cell of RAD's pairwise ablation grid. RAD's sampler (utils.py ``sample_rad``)
+    runs crop and cutout before the other augmentations whatever the flag order; here the order
+    given is the order applied.
     """
     _check_names(names)
     _check_sizes(names, image_size, pre_size)
-    steps = [_bind(n, image_size, pad) for n in names] or [identity]
+    steps = [_bind(n, image_size, pad, shift_method) for n in names] or [identity]
 
     def augment(x: Tensor, generator: torch.Generator) -> Tensor:
         if pre_size is not None and any(n in _SIZED for n in names) and x.shape[-1] != pre_size:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from agents import augment
+from agents import augment, kernels
 from agents.networks import TRAINING_COPIES, encoder_parameters, mlp_parameters
 from agents.networks import (DDPGActor, PixelEncoder, TwinCritic, autocast, linear_schedule, orthogonal_init,
                              seeded_init, soft_update_, truncated_normal_sample)
@@ -108,6 +108,8 @@ class DrQv2Agent:
         self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=cfg.lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
+        self.obs_shape = tuple(obs_shape)
+        self.kernels = {"adam": kernels.default_adam(dev), "shift": augment.default_shift_method(dev)}
         # Named random streams: acting on the CPU, learning on the device.
         self.act_gen = torch.Generator(device="cpu").manual_seed(seed + 1)
         self.learn_gen = torch.Generator(device=dev).manual_seed(seed + 2)
@@ -138,8 +140,8 @@ class DrQv2Agent:
         std = linear_schedule(cfg.stddev_schedule, agent_steps)
         obs, next_obs = batch.obs, batch.next_obs
         if cfg.aug_pad > 0:  # uint8 in, uint8 out: the encoder scales in one pass
-            obs = augment.random_shift(obs, cfg.aug_pad, self.learn_gen)
-            next_obs = augment.random_shift(next_obs, cfg.aug_pad, self.learn_gen)
+            obs = augment.random_shift(obs, cfg.aug_pad, self.learn_gen, self.kernels["shift"])
+            next_obs = augment.random_shift(next_obs, cfg.aug_pad, self.learn_gen, self.kernels["shift"])
         with self._autocast():
             h = self.encoder(obs)
             with torch.no_grad():
@@ -176,6 +178,18 @@ class DrQv2Agent:
         self.actor_opt.step()
         return {"actor_loss": loss.item(), "actor_std": std}
 
+    # ----------------------------------------------------------------- kernels
+    def kernel_choices(self) -> list[kernels.Choice]:
+        """Steps with bitwise-equal implementations, timed by ``harness.kernels`` (agents.kernels)."""
+        out = [kernels.adam_choice((self.encoder_opt, self.actor_opt, self.critic_opt), self.device)]
+        if self.cfg.aug_pad > 0:
+            out.append(kernels.shift_choice(self.cfg.batch_size, self.obs_shape, self.cfg.aug_pad, self.device))
+        return out
+
+    def use_kernels(self, picks: dict[str, str]) -> None:
+        self.kernels = {**self.kernels, **picks}
+        kernels.use_adam((self.encoder_opt, self.actor_opt, self.critic_opt), self.kernels["adam"])
+
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict:
         return {
@@ -192,3 +206,4 @@ class DrQv2Agent:
         self.act_gen.set_state(s["act_gen"])
         self.learn_gen.set_state(s["learn_gen"])
         self.updates = int(s["updates"])
+        self.use_kernels({})  # the loaded optimizers keep this machine's pick, not the saver's

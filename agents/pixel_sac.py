@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents import augment
+from agents import augment, kernels
 from agents.networks import TRAINING_COPIES, encoder_parameters, mlp_parameters
 from agents.networks import (SACAEEncoder, TwinQ, autocast, feature_head, mlp, orthogonal_init, seeded_init,
                              soft_update_, squashed_gaussian)
@@ -185,7 +185,9 @@ class PixelSACAgent:
         names = tuple(cfg.augmentations)
         size = cfg.image_size or obs_shape[-1]
         pre = obs_shape[-1] if any(n in ("crop", "translate", "window") for n in names) else None
-        self.augment = augment.make_augmentation(names, size, pre, cfg.aug_pad)
+        self._augmentation = (names, size, pre, cfg.aug_pad)
+        self.augment = augment.make_augmentation(*self._augmentation)
+        self.obs_shape = tuple(obs_shape)
         self.eval_view = augment.eval_transform(names, size, pre)
         # What the encoder sees: 84 after a crop of 100, the 108 canvas after a translate, the
         # rendered size after a window or a pixel augmentation.
@@ -207,6 +209,7 @@ class PixelSACAgent:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=alpha_lr, betas=(cfg.alpha_beta, 0.999))
+        self.kernels = {"adam": kernels.default_adam(dev), "shift": augment.default_shift_method(dev)}
         # Named random streams: acting on the CPU; augmentation on the CPU (so every device draws
         # the same shifts); the policy's reparameterisation noise on the learner's device.
         self.act_gen = torch.Generator(device="cpu").manual_seed(seed + 1)
@@ -291,6 +294,26 @@ class PixelSACAgent:
         soft_update_(self.critic_target.parameters(), self.critic.parameters(), self.cfg.critic_target_tau)
         soft_update_(self.encoder_target.parameters(), self.encoder.parameters(), self.cfg.encoder_tau)
 
+    # ----------------------------------------------------------------- kernels
+    def kernel_choices(self) -> list[kernels.Choice]:
+        """Steps with bitwise-equal implementations, timed by ``harness.kernels`` (agents.kernels):
+        Adam, and the shift's crop where the augmentations hold DrQ's shift (K + M of them an update)."""
+        out = [kernels.adam_choice(self._optimizers, self.device)]
+        names, size, _, pad = self._augmentation
+        if "shift" in names:
+            image = (self.obs_shape[0], size, size)
+            out.append(kernels.shift_choice(self.cfg.batch_size, image, pad, self.device))
+        return out
+
+    def use_kernels(self, picks: dict[str, str]) -> None:
+        self.kernels = {**self.kernels, **picks}
+        kernels.use_adam(self._optimizers, self.kernels["adam"])
+        self.augment = augment.make_augmentation(*self._augmentation, shift_method=self.kernels["shift"])
+
+    @property
+    def _optimizers(self) -> tuple[torch.optim.Optimizer, ...]:
+        return self.critic_opt, self.actor_opt, self.alpha_opt
+
     # -------------------------------------------------------------- checkpoint
     _MODULES = ("encoder", "critic", "actor", "encoder_target", "critic_target", "critic_opt", "actor_opt",
                 "alpha_opt")
@@ -311,3 +334,4 @@ class PixelSACAgent:
         self.aug_gen.set_state(s["aug_gen"])
         self.learn_gen.set_state(s["learn_gen"])
         self.updates = int(s["updates"])
+        self.use_kernels({})  # the loaded optimizers keep this machine's pick, not the saver's

@@ -46,7 +46,7 @@ def _bench_device(device: torch.device, calls: int, progress=None) -> dict[str, 
         return ms
 
     fast_u8 = timed("random_shift_uint8", lambda: random_shift(frames, PAD, gen))
-    # the per-pixel gather that shift_by runs on accelerators
+    # the per-pixel gather (augment.SHIFT_METHODS' other option; the default on accelerators)
     gather_u8 = timed("gather_uint8", lambda: shift_by_gather(frames, draw_shifts(BATCH, PAD, gen, device), PAD))
     fast_f32 = timed("random_shift_float32", lambda: random_shift(floats, PAD, gen))
     # drqv2.py converts replay uint8 to float before the augmentation; that cast is counted.

@@ -6,7 +6,9 @@ cap, ``benchmarks.isa``) and per allocator (``tuned``: ``harness.malloc`` as ``r
 ``glibc``: its defaults, as the official scripts run), all variants of a child on one replay in
 interleaved rounds:
 - ``fp32``: our update as every tier runs it (channels_last encoder flattened without a copy, a
-  uint8 integer-crop random shift scaled in one pass, the actor's backward restricted to the actor).
+  uint8 integer-crop random shift scaled in one pass, the actor's backward restricted to the actor),
+  with the kernel picks a run makes (``harness.kernels``, measured afresh in each child:
+  ``kernel_picks``).
 - ``fp32_1thread``, ``fp32_fused_adam``, ``fp32_compiled``: the same with one thread, with fused
   Adam, with the encoder under ``torch.compile``; ``best_fp32_variant`` is the fastest of them.
 - ``fp32_official_layout``: the same maths the way the official code runs it (NCHW, the
@@ -36,6 +38,7 @@ from agents import augment
 from agents.drqv2 import DrQv2Agent, DrQv2Config
 from agents.replay import Replay, ReplayConfig
 from benchmarks import isa, official, roofline
+from harness import kernels
 
 
 def _replay(n: int, size: int, action_dim: int, device: str) -> Replay:
@@ -59,7 +62,7 @@ def official_layout(agent: DrQv2Agent):
 
     saved_shift, saved_forward, saved_actor = ddpg.augment.random_shift, agent.encoder.forward, agent.update_actor
     agent.encoder.to(memory_format=torch.contiguous_format)
-    ddpg.augment.random_shift = augment.random_shift_bilinear
+    ddpg.augment.random_shift = lambda x, pad, gen, method=None: augment.random_shift_bilinear(x, pad, gen)
     agent.encoder.forward = lambda obs: agent.encoder.convnet(obs.float().div(255.0).sub(0.5)).flatten(1)
 
     def update_actor(h, std):
@@ -79,31 +82,44 @@ def official_layout(agent: DrQv2Agent):
         agent.encoder.to(memory_format=torch.channels_last)
 
 
-def variants(device: str, quick: bool, glibc: bool) -> dict[str, tuple[Any, Callable[[Any], Any], int | None]]:
+def kernel_picks(device: str) -> dict[str, Any]:
+    """The kernel picks a run would make in this process (``harness.kernels``), measured afresh."""
+    agent = DrQv2Agent((9, 84, 84), 1, DrQv2Config(device=device), seed=0)
+    return {c.name: kernels.measure(c) for c in agent.kernel_choices()}
+
+
+def variants(device: str, quick: bool, glibc: bool,
+             picks: dict[str, str]) -> dict[str, tuple[Any, Callable[[Any], Any], int | None]]:
     """Name -> (learner, context to run it in, torch threads or None for the process's own).
 
-    ``fp32`` is the update as every tier runs it; the others each change one thing: one thread,
+    ``fp32`` is the update as every tier runs it, with the kernel ``picks`` a run makes (the
+    variants of ours have them too); the others each change one thing: one thread,
     fused Adam, the encoder under ``torch.compile`` (needs a C++ compiler; not under ``quick``),
     the official code's structure, bf16 autocast, and the official update itself where
     ``DRQV2_OFFICIAL`` names a checkout. Under glibc's allocator only ``fp32`` and ``official``.
     """
     base = DrQv2Config(device=device)
     none = lambda agent: contextlib.nullcontext()  # noqa: E731
-    out: dict[str, tuple[Any, Callable[[Any], Any], int | None]] = {
-        "fp32": (DrQv2Agent((9, 84, 84), 1, base, seed=0), none, None)}
+
+    def ours(cfg: DrQv2Config = base) -> DrQv2Agent:
+        agent = DrQv2Agent((9, 84, 84), 1, cfg, seed=0)
+        agent.use_kernels(picks)
+        return agent
+
+    out: dict[str, tuple[Any, Callable[[Any], Any], int | None]] = {"fp32": (ours(), none, None)}
     if not glibc:
-        out["fp32_1thread"] = (DrQv2Agent((9, 84, 84), 1, base, seed=0), none, 1)
-        fused = DrQv2Agent((9, 84, 84), 1, base, seed=0)
+        out["fp32_1thread"] = (ours(), none, 1)
+        fused = ours()
         for name in ("encoder", "actor", "critic"):
             setattr(fused, f"{name}_opt", torch.optim.Adam(getattr(fused, name).parameters(), lr=base.lr, fused=True))
         out["fp32_fused_adam"] = (fused, none, None)
         if not quick and isa.can_compile() and device == "cpu":
-            compiled = DrQv2Agent((9, 84, 84), 1, base, seed=0)
+            compiled = ours()
             compiled.encoder = torch.compile(compiled.encoder)
             out["fp32_compiled"] = (compiled, none, None)
         out["fp32_official_layout"] = (DrQv2Agent((9, 84, 84), 1, base, seed=0), official_layout, None)
         if device != "cpu" or isa.has_bf16():
-            out["bf16_autocast"] = (DrQv2Agent((9, 84, 84), 1, replace(base, autocast_bf16=True), seed=0), none, None)
+            out["bf16_autocast"] = (ours(replace(base, autocast_bf16=True)), none, None)
     if device == "cpu" and official.where(official.DRQV2_ENV):
         out["official"] = (official.DrQv2Official(official.where(official.DRQV2_ENV)), none, None)
     return out
@@ -206,9 +222,12 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
     glibc = os.environ.get(isa.ALLOCATOR) == "glibc"
     torch.manual_seed(0)
     replay = _replay(3000, 84, 1, device)
-    learners = variants(device, quick, glibc)
+    picks = kernel_picks(device)
+    learners = variants(device, quick, glibc, {name: p.option for name, p in picks.items()})
     out: dict[str, Any] = {"device": device, "threads": torch.get_num_threads(), "batch": 256,
-                           "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats}
+                           "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats,
+                           "kernel_picks": {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
+                                            for name, p in picks.items()}}
     for name, ts in time_updates(replay, learners, rounds, repeats, progress).items():
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)

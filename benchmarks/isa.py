@@ -103,7 +103,8 @@ def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...
 def summary(results: dict[str, Any], ours: str) -> dict[str, Any]:
     """Per ISA: ours against the official update with the same allocator (the update's own lead)
     and against the official one under glibc's (the official script as it runs), and the fastest
-    fp32 variant; ``best_differs_by_isa`` says whether the agent would need to choose by ISA."""
+    fp32 variant; ``best_differs_by_isa`` says whether the fastest variant changes with the ISA,
+    ``kernel_picks_differ_by_isa`` whether the picks a run makes (``harness.kernels``) do."""
     out: dict[str, Any] = {}
     for isa, r in results.items():
         if "same_as" in r:
@@ -112,6 +113,8 @@ def summary(results: dict[str, Any], ours: str) -> dict[str, Any]:
         tuned, glibc = r.get("tuned", {}), r.get("glibc", {})
         row = {"kernels": tuned.get("kernels"), "best_fp32_variant": tuned.get("best_fp32_variant"),
                f"{ours}_s": tuned.get(f"{ours}_s_per_update_min")}
+        if tuned.get("kernel_picks"):
+            row["kernel_picks"] = {name: p["option"] for name, p in tuned["kernel_picks"].items()}
         if "official_s_per_update_min" in tuned:
             row["official_s"] = tuned["official_s_per_update_min"]
             row["speedup_same_allocator"] = round(tuned["official_s_per_update_min"] / row[f"{ours}_s"], 2)
@@ -122,6 +125,9 @@ def summary(results: dict[str, Any], ours: str) -> dict[str, Any]:
         out[isa] = row
     bests = {r["best_fp32_variant"] for r in out.values() if r.get("best_fp32_variant")}
     out["best_differs_by_isa"] = len(bests) > 1
+    picks = {json.dumps(r["kernel_picks"], sort_keys=True) for r in out.values() if isinstance(r, dict) and r.get("kernel_picks")}
+    if picks:
+        out["kernel_picks_differ_by_isa"] = len(picks) > 1
     return out
 
 

@@ -16,6 +16,7 @@ import torch
 
 from agents.replay import Replay, ReplayConfig, replay_bytes
 from protocols.settings import RunSettings
+from harness import kernels
 from harness.costs import cost_figures
 from harness.evaluation import run_episodes
 from harness.seeding import seed_stream
@@ -27,7 +28,8 @@ Q_EXPLODED = 1e6
 class OffPolicyTrainer(Trainer):
     """``utd_schedule`` (``((env_steps_from, utd), ...)``, None: the agent's own UTD) gives the
     agent's critic steps per ``update`` call by env step (0: no update), and a ``utd`` column;
-    ``report_cost`` puts the run's cost figures (harness/costs.py) in done.json."""
+    ``report_cost`` puts the run's cost figures (harness/costs.py) in done.json, and the agent's
+    kernel picks (harness.kernels), when it offers any, go there too."""
 
     def __init__(self, make_env: Callable[[int], object], agent, replay_cfg: ReplayConfig, run: RunSettings,
                  seed: int, replay_device: str = "cpu", utd_schedule: tuple[tuple[int, int], ...] | None = None,
@@ -55,12 +57,18 @@ class OffPolicyTrainer(Trainer):
         self.episode_return = 0.0
         self.last_episode_return = float("nan")
         self.cost = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
+        self.kernels: dict[str, dict] = {}
+        """The agent's kernel picks (harness.kernels), for done.json."""
 
     @classmethod
     def assemble(cls, parts) -> "OffPolicyTrainer":
         dims = parts.dims
-        return cls(parts.make_env, parts.agent(), parts.replay(dims), parts.run, parts.spec.seed,
-                   parts.replay_device, parts.utd_schedule, parts.paper.report_cost)
+        agent = parts.agent()
+        picked = kernels.pick(agent, parts.spec.device)
+        trainer = cls(parts.make_env, agent, parts.replay(dims), parts.run, parts.spec.seed,
+                      parts.replay_device, parts.utd_schedule, parts.paper.report_cost)
+        trainer.kernels = picked
+        return trainer
 
     @classmethod
     def plan(cls, parts) -> dict[str, Any]:
@@ -82,7 +90,8 @@ class OffPolicyTrainer(Trainer):
         return self.seed_frames < budget
 
     def final_figures(self) -> dict[str, Any]:
-        return cost_figures(self, self.agent) if self.report_cost else {}
+        out = cost_figures(self, self.agent) if self.report_cost else {}
+        return {**out, "kernels": self.kernels} if self.kernels else out
 
     @property
     def at_episode_boundary(self) -> bool:

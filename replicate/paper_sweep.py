@@ -135,7 +135,7 @@ def _locked(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: 
 
 def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier_dir: Path) -> int:
     """Plan, print the plan and its estimate, then (not --dry-run, under the sweep's lock) run it."""
-    from harness import estimate, sweep
+    from harness import estimate, kernels, sweep
     from harness.backends import BackendOptions, BackendUnavailable, check_backend
     from harness.locks import LockLost
     from harness.live import ENV as LIVE_ENV  # --live
@@ -154,6 +154,10 @@ def _plan_and_run(paper: str, argv: list[str], a, budget, seeds, out: Path, tier
     try:
         variant = variants.from_cli(PAPERS[paper].protocol(), a.sets, a.arm_file)
     except variants.VariantError as e:
+        raise UsageError(str(e)) from None
+    try:
+        kernels.forced()  # a bad REPLICATE_KERNELS is refused before any run starts
+    except ValueError as e:
         raise UsageError(str(e)) from None
     try:
         proto, runs = sweep.plan(PAPERS[paper], a.tier, a.out, budget, a.arms, a.tasks, seeds, device, variant)

@@ -48,6 +48,19 @@ def test_summary_sets_ours_against_the_official_update_per_allocator():
     assert s["native"]["speedup_same_allocator"] == 2.0 and s["native"]["speedup_vs_official_as_run"] == 3.0
     assert "speedup_same_allocator" not in s["avx2"]
     assert s["best_differs_by_isa"] is True
+    assert "kernel_picks_differ_by_isa" not in s  # no child measured picks (REDQ's agent offers none)
+
+
+def test_summary_says_whether_the_kernel_picks_differ_by_isa():
+    def child(aten, shift):
+        return {"tuned": {"kernels": {"aten": aten}, "fp32_s_per_update_min": 0.5,
+                          "kernel_picks": {"adam": {"option": "foreach", "ms": {}, "refused": []},
+                                           "shift": {"option": shift, "ms": {}, "refused": []}}}}
+    same = isa.summary({"native": child("AVX512", "slice-copy"), "avx2": child("AVX2", "slice-copy")}, "fp32")
+    assert same["native"]["kernel_picks"] == {"adam": "foreach", "shift": "slice-copy"}
+    assert same["kernel_picks_differ_by_isa"] is False
+    assert isa.summary({"native": child("AVX512", "gather"), "avx2": child("AVX2", "slice-copy")},
+                       "fp32")["kernel_picks_differ_by_isa"] is True
 
 
 def test_flop_counts_are_the_layers_arithmetic():
