@@ -37,6 +37,8 @@ class Pick:
     """Each option's median milliseconds a call, where measured."""
     refused: tuple[str, ...] = ()
     """Options whose results were not bitwise the default's: never picked."""
+    note: str = ""
+    """Why the default runs unmeasured where the measurement failed (a pick never fails a run)."""
     load: float | None = None
     at: float | None = None
     cached: bool = False
@@ -87,7 +89,7 @@ def measure(choice: Choice, rounds: int = ROUNDS) -> Pick:
     ms = {o: round(1e3 * statistics.median(s), 4) for o, s in seconds.items()}
     refused = tuple(o for o in choice.options if not bitwise_equal(outputs[o], outputs[choice.default]))
     best = min((o for o in choice.options if o not in refused), key=lambda o: ms[o])
-    return Pick(best, "fastest", ms, refused, load, at)
+    return Pick(best, "fastest", ms, refused, load=load, at=at)
 
 
 def cache_key(choice: Choice, device: str) -> str:
@@ -136,7 +138,10 @@ def pick(agent, device: str) -> dict[str, dict]:
         elif want is not None:
             picks[choice.name] = Pick(want, "forced")
         else:
-            picks[choice.name] = measured(choice, device)
+            try:
+                picks[choice.name] = measured(choice, device)
+            except Exception as e:  # e.g. out of memory for the copies: the default is always right
+                picks[choice.name] = Pick(choice.default, "default", note=f"could not measure: {type(e).__name__}: {e}")
     agent.use_kernels({name: p.option for name, p in picks.items()})
-    return {name: {k: v for k, v in asdict(p).items() if k not in ("load", "at") and v not in ((), {})}
+    return {name: {k: v for k, v in asdict(p).items() if k not in ("load", "at") and v not in ((), {}, "")}
             for name, p in picks.items()}

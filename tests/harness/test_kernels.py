@@ -64,6 +64,21 @@ def test_picks_are_cached_and_remeasured_when_the_load_changes(tmp_path, monkeyp
     assert a.measured == 4
 
 
+def test_a_measurement_that_fails_runs_the_default_and_says_why(tmp_path, monkeypatch):
+    monkeypatch.setenv("REPLICATE_CACHE", str(tmp_path))
+
+    class Broken(_Agent):
+        def kernel_choices(self):
+            def trial(option):
+                raise RuntimeError("out of memory")
+            return [Choice("adam", ("for-loop", "foreach"), "for-loop", trial, "2")]
+
+    a = Broken()
+    got = kernels.pick(a, "cpu")["adam"]
+    assert got["option"] == "for-loop" and got["why"] == "default" and "out of memory" in got["note"]
+    assert a.used == {"adam": "for-loop"}
+
+
 def test_replicate_kernels_forces_runs_defaults_or_is_refused_in_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("REPLICATE_CACHE", str(tmp_path))
     a = _Agent()
