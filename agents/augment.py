@@ -139,7 +139,7 @@ def default_shift_method(device: torch.device | str) -> str:
 
 def shift_by_slices(x: Tensor, shifts: Tensor, pad: int) -> Tensor:
     """:func:`shift_by` as the replicate-padded copy and one slice copy per sample."""
-    b, _, h, w = x.shape
+    h, w = x.shape[2:]
     padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
     out = torch.empty_like(x, memory_format=torch.contiguous_format)
     for i, (dx, dy) in enumerate(shifts.tolist()):

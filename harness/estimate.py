@@ -102,8 +102,9 @@ def comparable_load(then: float | None, current: float | None) -> bool:
     return hi <= LOAD_RATIO * lo
 
 
-def stale_reason(m: "Measurement", current_load: float | None, t: float) -> str:
-    """Why the cached ``m`` must not be reused now, or "" when it may be."""
+def stale_reason(m, current_load: float | None, t: float) -> str:
+    """Why the cached ``m`` (a ``Measurement``, or any timing with ``at`` and ``load``: the kernel
+    picks') must not be reused now, or "" when it may be."""
     if m.at is None or m.load is None:
         return "the cached one has no recorded conditions"
     age = t - m.at
@@ -112,6 +113,23 @@ def stale_reason(m: "Measurement", current_load: float | None, t: float) -> str:
     if not comparable_load(m.load, current_load):
         return f"the cached one was taken at load {m.load:.1f}, now {current_load if current_load is not None else '?'}"
     return ""
+
+
+def read_cache(path: Path) -> dict:
+    """A timing cache's entries (this one, harness.kernels'); {} when missing or unreadable: it is
+    only a cache."""
+    try:
+        cache = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return cache if isinstance(cache, dict) else {}
+
+
+def write_cache(path: Path, cache: dict) -> None:
+    """Replace a timing cache atomically; one that cannot be written is left (the next run measures)."""
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        records.write_text_atomic(path, json.dumps(cache, indent=1) + "\n", unique=True)
 
 
 def cache_path() -> Path:
@@ -192,10 +210,7 @@ def measure(build_trainer, spec, threads: int, max_s: float = MEASURE_SECONDS) -
 def measured(build_trainer, spec, threads: int) -> Measurement:
     """``measure``, through the cache."""
     path, key = cache_path(), cache_key(spec, threads)
-    try:
-        cache = json.loads(path.read_text())
-    except (OSError, ValueError):
-        cache = {}
+    cache = read_cache(path)
     current, t = load_average(), now()
     why = ""
     if isinstance(cache.get(key), dict):
@@ -209,9 +224,7 @@ def measured(build_trainer, spec, threads: int) -> Measurement:
     m = replace(m, load=m.load if m.load is not None else current, at=m.at if m.at is not None else t,
                 cores=m.cores or os.cpu_count(), remeasured=why)
     cache[key] = {k: v for k, v in dataclasses.asdict(m).items() if k not in ("cached", "remeasured")}
-    with contextlib.suppress(OSError):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        records.write_text_atomic(path, json.dumps(cache, indent=1) + "\n", unique=True)
+    write_cache(path, cache)
     return m
 
 

@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 
 from agents.kernels import OPTIONS, Choice
-from harness import estimate, provenance, records
+from harness import estimate, provenance
 
 ENV = "REPLICATE_KERNELS"
 ROUNDS = 5
@@ -106,10 +106,7 @@ def cache_path():
 def measured(choice: Choice, device: str) -> Pick:
     """``measure``, through the cache."""
     path, key = cache_path(), cache_key(choice, device)
-    try:
-        cache = json.loads(path.read_text())
-    except (OSError, ValueError):
-        cache = {}
+    cache = estimate.read_cache(path)
     entry = cache.get(key)
     if isinstance(entry, dict):
         with contextlib.suppress(TypeError):
@@ -118,9 +115,7 @@ def measured(choice: Choice, device: str) -> Pick:
                 return old
     pick = measure(choice)
     cache[key] = {k: v for k, v in asdict(pick).items() if k != "cached"}
-    with contextlib.suppress(OSError):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        records.write_text_atomic(path, json.dumps(cache, indent=1) + "\n", unique=True)
+    estimate.write_cache(path, cache)
     return pick
 
 
