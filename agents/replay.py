@@ -160,14 +160,16 @@ class Replay:
 
     def _stack(self, idx: torch.Tensor) -> torch.Tensor:
         """Observation at absolute slots ``idx`` with its frame stack, oldest frame first."""
+        # index_select, not obs[slots]: whole rows are copied instead of element by element, the
+        # pixel batch's gather 5x faster on a CPU (benchmarks/augment.py prints both)
         k, cap = self.cfg.frame_stack, self.cfg.capacity
         if k == 1:
-            return self.obs[idx % cap]
+            return self.obs.index_select(0, idx % cap)
         start = self.episode_start[idx % cap]
         offsets = torch.arange(k - 1, -1, -1, device=idx.device)  # k-1 ... 0
         slots = torch.maximum(idx[:, None] - offsets[None, :], start[:, None])  # [B, k]
-        frames = self.obs[slots % cap]  # [B, k, C, H, W]
-        return frames.flatten(1, 2)
+        frames = self.obs.index_select(0, (slots % cap).flatten())  # [B * k, C, H, W]
+        return frames.view(idx.shape[0], k * self.obs.shape[1], *self.obs.shape[2:])
 
     def sample(self, batch_size: int) -> Batch:
         idx = self.sample_indices(batch_size).to(self.device)
