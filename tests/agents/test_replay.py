@@ -41,6 +41,17 @@ def test_stack_clamps_at_episode_start_and_crosses_no_boundary():
     assert nxt[2] == [11, 12, 13] and nxt[3] == [50, 50, 51]
 
 
+def test_stack_keeps_each_frames_channels_together_oldest_frame_first():
+    r = Replay(ReplayConfig(capacity=20, obs_shape=(3, 2, 2), action_dim=1, frame_stack=2, pixels=True), seed=0)
+    rgb = lambda v: np.stack([np.full((2, 2), 10 * v + c, dtype=np.uint8) for c in range(3)])  # noqa: E731
+    r.start_episode(rgb(1))
+    for t in range(1, 4):
+        r.add(np.zeros(1, np.float32), 0.0, rgb(t + 1), False, False)
+    b = batch_at(r, [0, 2])
+    assert b.obs.shape == (2, 6, 2, 2)
+    assert b.obs[:, :, 1, 1].tolist() == [[10, 11, 12, 10, 11, 12], [20, 21, 22, 30, 31, 32]]
+
+
 def test_n_step_return_and_discount_on_a_tiny_episode():
     gamma = 0.5
     r = make(n_step=3, gamma=gamma)
