@@ -161,7 +161,7 @@ class Replay:
     def _stack(self, idx: torch.Tensor) -> torch.Tensor:
         """Observation at absolute slots ``idx`` with its frame stack, oldest frame first."""
         # index_select, not obs[slots]: whole rows are copied instead of element by element, the
-        # pixel batch's gather 5x faster on a CPU (benchmarks/augment.py prints both)
+        # pixel batch's gather 4x faster on a CPU (benchmarks/augment.py prints both)
         k, cap = self.cfg.frame_stack, self.cfg.capacity
         if k == 1:
             return self.obs.index_select(0, idx % cap)
