@@ -228,11 +228,13 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
                            "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats,
                            "kernel_picks": {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
                                             for name, p in picks.items()}}
-    for name, ts in time_updates(replay, learners, rounds, repeats, progress).items():
+    times = time_updates(replay, learners, rounds, repeats, progress)
+    for name, ts in times.items():
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
     if "official_s_per_update_min" in out:
         out["official_over_fp32_min"] = round(out["official_s_per_update_min"] / out["fp32_s_per_update_min"], 2)
+        out["official_over_fp32_rounds"] = isa.paired_ratio(times["official"], times["fp32"])
     else:
         out.update(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
     if glibc or device != "cpu":

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -100,8 +101,17 @@ def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...
     return out
 
 
+def paired_ratio(slow: list[float], fast: list[float]) -> dict[str, Any]:
+    """``slow / fast`` round by round, and its median. The variants run interleaved, so a round's
+    two figures share the machine's load of that moment; the ratio of the minima can pair one
+    learner's quietest round with the other's busiest, this one cannot."""
+    ratios = [a / b for a, b in zip(slow, fast)]
+    return {"rounds": [round(r, 3) for r in ratios], "median": round(statistics.median(ratios), 2)}
+
+
 def summary(results: dict[str, Any], ours: str) -> dict[str, Any]:
-    """Per ISA: ours against the official update with the same allocator (the update's own lead)
+    """Per ISA: ours against the official update with the same allocator (the update's own lead;
+    fastest round against fastest round, and ``_paired``: round by round, :func:`paired_ratio`)
     and against the official one under glibc's (the official script as it runs), and the fastest
     fp32 variant; ``best_differs_by_isa`` says whether the fastest variant changes with the ISA,
     ``kernel_picks_differ_by_isa`` whether the picks a run makes (``harness.kernels``) do."""
@@ -118,6 +128,8 @@ def summary(results: dict[str, Any], ours: str) -> dict[str, Any]:
         if "official_s_per_update_min" in tuned:
             row["official_s"] = tuned["official_s_per_update_min"]
             row["speedup_same_allocator"] = round(tuned["official_s_per_update_min"] / row[f"{ours}_s"], 2)
+        if f"official_over_{ours}_rounds" in tuned:
+            row["speedup_same_allocator_paired"] = tuned[f"official_over_{ours}_rounds"]
         if "official_s_per_update_min" in glibc:
             row["official_glibc_s"] = glibc["official_s_per_update_min"]
             row[f"{ours}_glibc_s"] = glibc[f"{ours}_s_per_update_min"]

@@ -192,6 +192,8 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
         best = lambda name: row[name]["s_per_update_min"]  # noqa: E731
         if "official" in row:
             row["official_over_redq_min"] = best("official") / best("redq")
+            row["official_over_redq_rounds"] = isa.paired_ratio([t[0] for t in times["official"]],
+                                                                [t[0] for t in times["redq"]])
         else:
             row.update(official.missing(official.REDQ_ENV, "watchernyu/REDQ"))
         if not glibc:
@@ -215,9 +217,12 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
     results["best_fp32_variant"] = results["shapes"]["hopper"].get("best_fp32_variant")
+    hopper = results["shapes"]["hopper"]
     for name in ("redq", "official"):  # the summary's figures are Hopper's
-        if name in results["shapes"]["hopper"]:
-            results[f"{name}_s_per_update_min"] = results["shapes"]["hopper"][name]["s_per_update_min"]
+        if name in hopper:
+            results[f"{name}_s_per_update_min"] = hopper[name]["s_per_update_min"]
+    if "official_over_redq_rounds" in hopper:
+        results["official_over_redq_rounds"] = hopper["official_over_redq_rounds"]
     return results
 
 

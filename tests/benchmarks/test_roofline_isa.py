@@ -51,6 +51,18 @@ def test_summary_sets_ours_against_the_official_update_per_allocator():
     assert "kernel_picks_differ_by_isa" not in s  # no child measured picks (REDQ's agent offers none)
 
 
+def test_the_paired_speed_up_takes_each_round_as_one_load():
+    # ours had one quiet round the official never got: the ratio of the minima credits it, round by round not
+    official_rounds, ours_rounds = [1.0, 2.0, 2.0], [0.5, 2.0, 2.2]
+    paired = isa.paired_ratio(official_rounds, ours_rounds)
+    assert paired == {"rounds": [2.0, 1.0, 0.909], "median": 1.0}
+    results = {"native": {"tuned": {"kernels": {"aten": "AVX2"}, "fp32_s_per_update_min": min(ours_rounds),
+                                    "official_s_per_update_min": min(official_rounds),
+                                    "official_over_fp32_rounds": paired}}}
+    s = isa.summary(results, "fp32")["native"]
+    assert s["speedup_same_allocator"] == 2.0 and s["speedup_same_allocator_paired"]["median"] == 1.0
+
+
 def test_summary_says_whether_the_kernel_picks_differ_by_isa():
     def child(aten, shift):
         return {"tuned": {"kernels": {"aten": aten}, "fp32_s_per_update_min": 0.5,
