@@ -107,6 +107,8 @@ def variants(device: str, quick: bool, glibc: bool,
         return agent
 
     out: dict[str, tuple[Any, Callable[[Any], Any], int | None]] = {"fp32": (ours(), none, None)}
+    if device == "cpu" and official.where(official.DRQV2_ENV):  # next to ours in every round
+        out["official"] = (official.DrQv2Official(official.where(official.DRQV2_ENV)), none, None)
     if not glibc:
         out["fp32_1thread"] = (ours(), none, 1)
         fused = ours()
@@ -120,8 +122,6 @@ def variants(device: str, quick: bool, glibc: bool,
         out["fp32_official_layout"] = (DrQv2Agent((9, 84, 84), 1, base, seed=0), official_layout, None)
         if device != "cpu" or isa.has_bf16():
             out["bf16_autocast"] = (ours(replace(base, autocast_bf16=True)), none, None)
-    if device == "cpu" and official.where(official.DRQV2_ENV):
-        out["official"] = (official.DrQv2Official(official.where(official.DRQV2_ENV)), none, None)
     return out
 
 

@@ -102,9 +102,10 @@ def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...
 
 
 def paired_ratio(slow: list[float], fast: list[float]) -> dict[str, Any]:
-    """``slow / fast`` round by round, and its median. The variants run interleaved, so a round's
-    two figures share the machine's load of that moment; the ratio of the minima can pair one
-    learner's quietest round with the other's busiest, this one cannot."""
+    """``slow / fast`` round by round, and its median. The benches time the official update right
+    after ours in every round, so a round's two figures were taken seconds apart, under about the
+    same load; the rounds' spread says how far the load moved the comparison, which the ratio of
+    the minima (each learner's best round, the estimate when load only ever slows) does not show."""
     ratios = [a / b for a, b in zip(slow, fast)]
     return {"rounds": [round(r, 3) for r in ratios], "median": round(statistics.median(ratios), 2)}
 

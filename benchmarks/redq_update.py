@@ -137,6 +137,8 @@ def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool) -> dict[st
     redq_cfg = SACConfig(num_critics=10, num_min=2, utd=20, policy_loss="mean")
     sac_cfg = SACConfig()
     out: dict[str, tuple[Any, int, int | None]] = {"redq": (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, None)}
+    if official.where(official.REDQ_ENV):  # next to ours in every round
+        out["official"] = (official.REDQOfficial(official.where(official.REDQ_ENV), obs_dim, action_dim), 20, None)
     if not glibc:
         out["redq_1thread"] = (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, 1)
         foreach = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
@@ -153,8 +155,6 @@ def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool) -> dict[st
             out["redq_bf16"] = (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), 20, None)
             out["sac_bf16"] = (SACAgent(obs_dim, action_dim, replace(sac_cfg, autocast_bf16=True), seed=0), 1, None)
         out["reference"] = (LoopREDQ(obs_dim, action_dim, redq_cfg), 20, None)
-    if official.where(official.REDQ_ENV):
-        out["official"] = (official.REDQOfficial(official.where(official.REDQ_ENV), obs_dim, action_dim), 20, None)
     return out
 
 
