@@ -69,6 +69,50 @@ def linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.T
     return torch.baddbmm(bias, x, weight)
 
 
+HEAD_BACKWARDS = ("bmm", "product")
+"""How the gradient of the critics' one-output layer ``q = x @ w + b`` is formed. "bmm" is
+autograd's: ``grad @ w^T`` and ``x^T @ grad``, batched GEMMs with K = 1 and N = 1, which MKL runs
+at a few GB/s (0.7-0.8 ms each at [10, 256, 256] on an AVX2 EPYC). "product" writes the first as
+the elementwise product it is, plus 0.0 because the GEMM returns +0.0 where the product is -0.0,
+and the second as ``(grad^T @ x)^T``, the same dot products as an M = 1 GEMM (0.05 and 0.08 ms).
+Only the first is exact by construction, so ``agents.kernels`` checks both on every machine."""
+
+
+def _autocasting(device_type: str) -> bool:
+    try:
+        return torch.is_autocast_enabled(device_type)
+    except TypeError:  # torch < 2.4 asks per device
+        return torch.is_autocast_cpu_enabled() if device_type == "cpu" else torch.is_autocast_enabled()
+
+
+class _ProductHead(torch.autograd.Function):
+    """``baddbmm(b, x, w)`` for ``w`` of shape ``[E, in, 1]`` with the "product" backward."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        return torch.baddbmm(bias, x, weight)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        x, weight = ctx.saved_tensors
+        need_x, need_w, need_b = ctx.needs_input_grad
+        grad_x = (grad * weight.transpose(1, 2)).add_(0.0) if need_x else None
+        grad_w = torch.bmm(grad.transpose(1, 2), x).transpose(1, 2) if need_w else None
+        grad_b = grad.sum(1, keepdim=True) if need_b else None  # autograd's sum over the broadcast
+        return grad_x, grad_w, grad_b
+
+
+def head(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, backward: str = "bmm") -> torch.Tensor:
+    """:func:`linear` for the last layer, its gradient formed as ``backward`` (HEAD_BACKWARDS) says
+    where the layer has one output and runs in its own dtype (under autocast autograd's always)."""
+    if backward not in HEAD_BACKWARDS:
+        raise ValueError(f"head backward {backward!r} is not one of {HEAD_BACKWARDS}")
+    if backward == "bmm" or x.dim() != 3 or weight.shape[-1] != 1 or _autocasting(x.device.type):
+        return linear(x, weight, bias)
+    return _ProductHead.apply(x, weight, bias)
+
+
 class SpectralNorm(nn.Module):
     """Per-member spectral normalization of a batched weight ``[E, in, out]``.
 
@@ -161,6 +205,8 @@ class EnsembleMLP(nn.Module):
             raise ValueError(f"dropout must lie in [0, 1), got {dropout}")
         self.members, self.dropout = members, dropout
         self.generator = generator
+        self.head_backward = "bmm"
+        """The last layer's gradient (HEAD_BACKWARDS): a kernel pick, set by the agent's ``use_kernels``."""
         dims = [in_dim] + [hidden] * depth + [out_dim]
         self.linears = nn.ModuleList(
             EnsembleLinear(members, d_in, d_out, generator, init) for d_in, d_out in zip(dims[:-1], dims[1:])
@@ -185,9 +231,10 @@ class EnsembleMLP(nn.Module):
                 weight = self.spectral(weight)
             if members is not None:
                 weight, bias = weight[members], bias[members]
-            x = linear(x, weight, bias)
             if i == last:
+                x = head(x, weight, bias, self.head_backward)
                 break
+            x = linear(x, weight, bias)
             if self.dropout > 0.0 and self.training:
                 x = dropout(x, self.dropout, self.generator)
             if self.norms is not None:

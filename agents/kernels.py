@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from agents import augment
+from agents import augment, ensemble
 
 
 @dataclass(frozen=True)
@@ -98,5 +98,27 @@ def shift_choice(batch: int, image: tuple[int, int, int], pad: int, device: torc
                   f"{batch}x{'x'.join(map(str, image))}:uint8:pad{pad}")
 
 
-OPTIONS: dict[str, tuple[str, ...]] = {"adam": ADAM_OPTIONS, "shift": tuple(augment.SHIFT_METHODS)}
+# -------------------------------------------------------------------------------- critic head
+
+def head_choice(members: int, batch: int, hidden: int, device: torch.device | str) -> Choice:
+    """The gradient of the critics' one-output layer (``ensemble.HEAD_BACKWARDS``), on the update's
+    shapes. The upstream gradient holds zeros of both signs and values whose products underflow,
+    where a product and a GEMM could part in the sign of a zero."""
+    def trial(option: str) -> Callable[[], Sequence[Tensor]]:
+        gen = torch.Generator().manual_seed(0)
+        x = torch.relu(torch.randn(members, batch, hidden, generator=gen))
+        w = torch.randn(members, hidden, 1, generator=gen)
+        w[:, :2], w[:, 2:4], w[:, 4:6] = 0.0, -0.0, -1e-30
+        b = torch.randn(members, 1, 1, generator=gen)
+        grad = torch.randn(members, batch, 1, generator=gen)
+        grad[:, :3], grad[:, 3:6], grad[:, 6:9] = 0.0, -0.0, 1e-30
+        x, w, b = (t.to(device).requires_grad_() for t in (x, w, b))
+        grad = grad.to(device)
+        return lambda: torch.autograd.grad(ensemble.head(x, w, b, option), (x, w, b), grad)
+
+    return Choice("critic_head", ensemble.HEAD_BACKWARDS, "bmm", trial, f"{members}x{batch}x{hidden}:float32")
+
+
+OPTIONS: dict[str, tuple[str, ...]] = {"adam": ADAM_OPTIONS, "shift": tuple(augment.SHIFT_METHODS),
+                                       "critic_head": ensemble.HEAD_BACKWARDS}
 """Every choice an agent may offer, with its options (what ``REPLICATE_KERNELS`` may name)."""

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents import kernels
 from agents.ensemble import EnsembleMLP, weight_penalty
 from agents.networks import TRAINING_COPIES, mlp_parameters
 from agents.networks import autocast, reset_linear, soft_update_, squashed_gaussian, xavier_linear
@@ -292,6 +293,7 @@ class SACAgent:
         self._target = list(self.critic_target.parameters())
         self.updates = 0
         self.actor_updates = 0
+        self.kernels = {"critic_head": "bmm"}
 
     def _critic_action_map(self, bounds) -> tuple[torch.Tensor | None, torch.Tensor | None] | None:
         """(offset, scale) with critic action = offset + scale * a, None for the identity. On a
@@ -443,6 +445,20 @@ class SACAgent:
         self.alpha_opt.step()
         self.actor_updates += 1
         return {"actor_loss": loss.detach(), "alpha": self.alpha, "entropy": -log_pi.detach().mean()}
+
+    # -- kernels -------------------------------------------------------------------------------
+
+    def kernel_choices(self) -> list[kernels.Choice]:
+        """Steps with bitwise-equal implementations, timed by ``harness.kernels`` (agents.kernels):
+        the gradient of the critics' one-output layer, where a hidden layer feeds it in fp32."""
+        cfg = self.cfg
+        if cfg.depth == 0 or cfg.autocast_bf16:
+            return []
+        return [kernels.head_choice(cfg.num_critics, cfg.batch_size, cfg.hidden, self.device)]
+
+    def use_kernels(self, picks: dict[str, str]) -> None:
+        self.kernels = {**self.kernels, **picks}
+        self.critic.head_backward = self.critic_target.head_backward = self.kernels["critic_head"]
 
     # -- checkpoints ---------------------------------------------------------------------------
 

@@ -5,7 +5,9 @@ Every learner samples from a replay of 10,000 random transitions (ours from :cla
 official one from its own buffer), so the figures include the batch draw as a real update does:
 
 * ``redq``: :class:`agents.sac.SACAgent` with N=10, M=2, G=20 (one policy update per 20 critic
-  updates, as in REDQ), the ten critics stacked on a leading axis; the update the tiers run.
+  updates, as in REDQ), the ten critics stacked on a leading axis, with the kernel picks a run
+  makes (``harness.kernels``, measured afresh per shape in each child: ``kernel_picks``); the
+  update the tiers run. Its variants and ``sac`` have the picks too.
 * ``redq_1thread``, ``redq_foreach_adam``, ``redq_compiled``: the same on one thread, with
   foreach Adam instead of fused, with its ensembles under ``torch.compile``.
 * ``sac``: the same agent with N=2, G=1 (a policy update after every critic update).
@@ -40,6 +42,10 @@ from torch import nn
 from agents.replay import Replay, ReplayConfig
 from agents.sac import Actor, SACAgent, SACConfig, actor_loss, critic_loss, target_q, temperature_loss
 from benchmarks import isa, official, roofline
+from harness import kernels
+
+CONFIGS = {"redq": SACConfig(num_critics=10, num_min=2, utd=20, policy_loss="mean"), "sac": SACConfig()}
+"""REDQ (N=10, M=2, G=20) and SAC (N=2, G=1): the two of ours every variant is one of."""
 
 SHAPES = {"hopper": (11, 3), "humanoid": (348, 17)}
 """Observation and action sizes: Hopper-v5, and Humanoid-v5's full 348-dim observation (the
@@ -128,29 +134,40 @@ def _time_round(learner, sampler, utd: int, min_updates: int, threads: int | Non
     return (time.perf_counter() - wall) / n, (time.process_time() - cpu) / n
 
 
-def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool) -> dict[str, tuple[Any, int, int | None]]:
+def kernel_picks(cfg: SACConfig, obs_dim: int, action_dim: int) -> dict[str, Any]:
+    """The kernel picks a run of ``cfg`` would make in this process (``harness.kernels``), measured afresh."""
+    return {c.name: kernels.measure(c) for c in SACAgent(obs_dim, action_dim, cfg, seed=0).kernel_choices()}
+
+
+def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool,
+             picks: dict[str, dict[str, str]]) -> dict[str, tuple[Any, int, int | None]]:
     """Name -> (learner, its G, torch threads or None for the process's own). ``redq`` is the
     update the tiers run; ``redq_1thread``, ``redq_foreach_adam`` and ``redq_compiled`` (its
     ensembles under ``torch.compile``; not under ``quick``) change one thing each; ``official`` is
     watchernyu/REDQ's where ``REDQ_OFFICIAL`` names a checkout. Under glibc's allocator only
-    ``redq`` and ``official``."""
-    redq_cfg = SACConfig(num_critics=10, num_min=2, utd=20, policy_loss="mean")
-    sac_cfg = SACConfig()
-    out: dict[str, tuple[Any, int, int | None]] = {"redq": (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, None)}
+    ``redq`` and ``official``. ``picks``: each of CONFIGS' kernel picks, what its runs would make."""
+    redq_cfg, sac_cfg = CONFIGS["redq"], CONFIGS["sac"]
+
+    def ours(which: str = "redq") -> SACAgent:
+        agent = SACAgent(obs_dim, action_dim, CONFIGS[which], seed=0)
+        agent.use_kernels(picks[which])
+        return agent
+
+    out: dict[str, tuple[Any, int, int | None]] = {"redq": (ours(), 20, None)}
     if official.where(official.REDQ_ENV):  # next to ours in every round
         out["official"] = (official.REDQOfficial(official.where(official.REDQ_ENV), obs_dim, action_dim), 20, None)
     if not glibc:
-        out["redq_1thread"] = (SACAgent(obs_dim, action_dim, redq_cfg, seed=0), 20, 1)
-        foreach = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
+        out["redq_1thread"] = (ours(), 20, 1)
+        foreach = ours()
         for name in ("actor_opt", "critic_opt"):
             opt = getattr(foreach, name)
             setattr(foreach, name, torch.optim.Adam(opt.param_groups[0]["params"], lr=redq_cfg.lr, foreach=True))
         out["redq_foreach_adam"] = (foreach, 20, None)
         if not quick and isa.can_compile():
-            compiled = SACAgent(obs_dim, action_dim, redq_cfg, seed=0)
+            compiled = ours()
             compiled.critic, compiled.critic_target = torch.compile(compiled.critic), torch.compile(compiled.critic_target)
             out["redq_compiled"] = (compiled, 20, None)
-        out["sac"] = (SACAgent(obs_dim, action_dim, sac_cfg, seed=0), 1, None)
+        out["sac"] = (ours("sac"), 1, None)
         if isa.has_bf16():
             out["redq_bf16"] = (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), 20, None)
             out["sac_bf16"] = (SACAgent(obs_dim, action_dim, replace(sac_cfg, autocast_bf16=True), seed=0), 1, None)
@@ -172,7 +189,9 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
                      "rounds": rounds, "min_updates": min_updates, "sampler": "replay", "shapes": {}}
     for shape, (obs_dim, action_dim) in SHAPES.items():
         replay = filled_replay(obs_dim, action_dim)
-        learning = learners(obs_dim, action_dim, quick, glibc)
+        measured = {which: kernel_picks(cfg, obs_dim, action_dim) for which, cfg in CONFIGS.items()}
+        learning = learners(obs_dim, action_dim, quick, glibc,
+                            {k: {name: p.option for name, p in m.items()} for k, m in measured.items()})
         times: dict[str, list[tuple[float, float]]] = {name: [] for name in learning}
         for name, (learner, utd, threads) in learning.items():  # warm-up (and compilation)
             wall, _ = _time_round(learner, replay, utd, utd, threads)
@@ -215,9 +234,11 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
                 off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
                 row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
+        row["kernel_picks"] = {k: {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
+                                   for name, p in m.items()} for k, m in measured.items()}
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
-    results["best_fp32_variant"] = results["shapes"]["hopper"].get("best_fp32_variant")
     hopper = results["shapes"]["hopper"]
+    results["best_fp32_variant"] = hopper.get("best_fp32_variant")
     for name in ("redq", "official"):  # the summary's figures are Hopper's
         if name in hopper:
             results[f"{name}_s_per_update_min"] = hopper[name]["s_per_update_min"]

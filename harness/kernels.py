@@ -66,8 +66,16 @@ def forced() -> dict[str, str]:
     return out
 
 
+_INTS = {1: torch.int8, 2: torch.int16, 4: torch.int32, 8: torch.int64}
+
+
+def _bits(x: torch.Tensor) -> torch.Tensor:
+    """A float tensor's bit patterns, so -0.0 differs from 0.0 and a NaN equals its own bits."""
+    return x.view(_INTS[x.element_size()]) if x.is_floating_point() else x
+
+
 def bitwise_equal(a, b) -> bool:
-    return len(a) == len(b) and all(x.dtype == y.dtype and x.shape == y.shape and torch.equal(x, y)
+    return len(a) == len(b) and all(x.dtype == y.dtype and x.shape == y.shape and torch.equal(_bits(x), _bits(y))
                                     for x, y in zip(a, b))
 
 
