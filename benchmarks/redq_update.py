@@ -8,8 +8,9 @@ official one from its own buffer), so the figures include the batch draw as a re
   updates, as in REDQ), the ten critics stacked on a leading axis, with the kernel picks a run
   makes (``harness.kernels``, measured afresh per shape in each child: ``kernel_picks``); the
   update the tiers run. Its variants and ``sac`` have the picks too.
-* ``redq_1thread``, ``redq_foreach_adam``, ``redq_compiled``: the same on one thread, with
-  foreach Adam instead of fused, with its ensembles under ``torch.compile``.
+* ``redq_1thread``, ``redq_foreach_adam``, ``redq_compiled``, ``redq_bmm_head``: the same on one
+  thread, with foreach Adam instead of fused, with its ensembles under ``torch.compile``, with the
+  critics' one-output layer's gradient as autograd forms it (the ``critic_head`` pick's default).
 * ``sac``: the same agent with N=2, G=1 (a policy update after every critic update).
 * ``redq_bf16`` / ``sac_bf16``: the same two under bf16 autocast (``autocast_bf16``: the matmuls
   in bf16 on AMX, everything else fp32); not the papers' arithmetic, so not the goal's figure.
@@ -142,8 +143,8 @@ def kernel_picks(cfg: SACConfig, obs_dim: int, action_dim: int) -> dict[str, Any
 def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool,
              picks: dict[str, dict[str, str]]) -> dict[str, tuple[Any, int, int | None]]:
     """Name -> (learner, its G, torch threads or None for the process's own). ``redq`` is the
-    update the tiers run; ``redq_1thread``, ``redq_foreach_adam`` and ``redq_compiled`` (its
-    ensembles under ``torch.compile``; not under ``quick``) change one thing each; ``official`` is
+    update the tiers run; ``redq_1thread``, ``redq_foreach_adam``, ``redq_compiled`` (its
+    ensembles under ``torch.compile``; not under ``quick``) and ``redq_bmm_head`` change one thing each; ``official`` is
     watchernyu/REDQ's where ``REDQ_OFFICIAL`` names a checkout. Under glibc's allocator only
     ``redq`` and ``official``. ``picks``: each of CONFIGS' kernel picks, what its runs would make."""
     redq_cfg, sac_cfg = CONFIGS["redq"], CONFIGS["sac"]
@@ -167,6 +168,9 @@ def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool,
             compiled = ours()
             compiled.critic, compiled.critic_target = torch.compile(compiled.critic), torch.compile(compiled.critic_target)
             out["redq_compiled"] = (compiled, 20, None)
+        bmm_head = ours()
+        bmm_head.use_kernels({"critic_head": "bmm"})
+        out["redq_bmm_head"] = (bmm_head, 20, None)
         out["sac"] = (ours("sac"), 1, None)
         if isa.has_bf16():
             out["redq_bf16"] = (SACAgent(obs_dim, action_dim, replace(redq_cfg, autocast_bf16=True), seed=0), 20, None)
@@ -222,6 +226,8 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
             else:
                 row["bf16"] = isa.NO_BF16
             row["reference_over_redq_min"] = best("reference") / best("redq")
+            row["bmm_head_over_redq_rounds"] = isa.paired_ratio([t[0] for t in times["redq_bmm_head"]],
+                                                                [t[0] for t in times["redq"]])
             fp32 = [n for n in learning if n.startswith("redq") and "bf16" not in n]
             row["best_fp32_variant"] = min(fp32, key=best)
             ours = learning["redq"][0]
