@@ -105,10 +105,12 @@ class _ProductHead(torch.autograd.Function):
 
 def head(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, backward: str = "bmm") -> torch.Tensor:
     """:func:`linear` for the last layer, its gradient formed as ``backward`` (HEAD_BACKWARDS) says
-    where the layer has one output and runs in its own dtype (under autocast autograd's always)."""
+    where the layer has one output and runs in its own dtype (under autocast autograd's always);
+    with no gradient to form, the forward alone."""
     if backward not in HEAD_BACKWARDS:
         raise ValueError(f"head backward {backward!r} is not one of {HEAD_BACKWARDS}")
-    if backward == "bmm" or x.dim() != 3 or weight.shape[-1] != 1 or _autocasting(x.device.type):
+    if (backward == "bmm" or not torch.is_grad_enabled() or x.dim() != 3 or weight.shape[-1] != 1
+            or _autocasting(x.device.type)):
         return linear(x, weight, bias)
     return _ProductHead.apply(x, weight, bias)
 
