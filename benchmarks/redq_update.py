@@ -190,7 +190,8 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
     as set); under the tuned allocator also the roofline and the profile's top rows."""
     glibc = os.environ.get(isa.ALLOCATOR) == "glibc"
     results: dict = {"threads": torch.get_num_threads(), "batch_size": 256, "N": 10, "M": 2, "G": 20,
-                     "rounds": rounds, "min_updates": min_updates, "sampler": "replay", "shapes": {}}
+                     "rounds": rounds, "min_updates": min_updates, "sampler": "replay", "shapes": {},
+                     "kernel_picks": {}}  # "shape/config/choice": the pick, where isa.summary compares them by ISA
     for shape, (obs_dim, action_dim) in SHAPES.items():
         replay = filled_replay(obs_dim, action_dim)
         measured = {which: kernel_picks(cfg, obs_dim, action_dim) for which, cfg in CONFIGS.items()}
@@ -240,17 +241,22 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
                 off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
                 row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
-        row["kernel_picks"] = {k: {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
-                                   for name, p in m.items()} for k, m in measured.items()}
+        results["kernel_picks"].update({f"{shape}/{which}/{name}": {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
+                                        for which, m in measured.items() for name, p in m.items()})
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
-    hopper = results["shapes"]["hopper"]
-    results["best_fp32_variant"] = hopper.get("best_fp32_variant")
-    for name in ("redq", "official"):  # the summary's figures are Hopper's
-        if name in hopper:
-            results[f"{name}_s_per_update_min"] = hopper[name]["s_per_update_min"]
+    return {**results, **headline(results["shapes"]["hopper"])}
+
+
+def headline(hopper: dict[str, Any]) -> dict[str, Any]:
+    """The figures ``isa.summary`` reads, Hopper's; where the official update was not run its entry
+    is the line that says why, and no figure of it is taken."""
+    out = {"best_fp32_variant": hopper.get("best_fp32_variant")}
+    for name in ("redq", "official"):
+        if isinstance(hopper.get(name), dict):
+            out[f"{name}_s_per_update_min"] = hopper[name]["s_per_update_min"]
     if "official_over_redq_rounds" in hopper:
-        results["official_over_redq_rounds"] = hopper["official_over_redq_rounds"]
-    return results
+        out["official_over_redq_rounds"] = hopper["official_over_redq_rounds"]
+    return out
 
 
 def run(rounds: int = 7, min_updates: int = 40, quick: bool = False, progress=None) -> dict:

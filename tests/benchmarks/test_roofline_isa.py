@@ -48,7 +48,7 @@ def test_summary_sets_ours_against_the_official_update_per_allocator():
     assert s["native"]["speedup_same_allocator"] == 2.0 and s["native"]["speedup_vs_official_as_run"] == 3.0
     assert "speedup_same_allocator" not in s["avx2"]
     assert s["best_differs_by_isa"] is True
-    assert "kernel_picks_differ_by_isa" not in s  # no child measured picks (REDQ's agent offers none)
+    assert "kernel_picks_differ_by_isa" not in s  # no child measured picks
 
 
 def test_the_paired_speed_up_takes_each_round_as_one_load():
@@ -118,3 +118,14 @@ def test_the_official_drqv2_loads_unchanged_with_stand_ins_for_what_it_never_cal
     monkeypatch.delenv(official.DRQV2_ENV)
     assert official.where(official.DRQV2_ENV) is None
     assert "DRQV2_OFFICIAL" in json.dumps(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
+
+
+def test_the_redq_benchs_headline_leaves_out_an_official_update_that_did_not_run():
+    from benchmarks import official, redq_update
+
+    hopper = {"redq": {"s_per_update_min": 0.015}, "best_fp32_variant": "redq",
+              **official.missing(official.REDQ_ENV, "watchernyu/REDQ")}
+    assert redq_update.headline(hopper) == {"best_fp32_variant": "redq", "redq_s_per_update_min": 0.015}
+    hopper.update(official={"s_per_update_min": 0.025}, official_over_redq_rounds={"rounds": [1.6], "median": 1.6})
+    assert redq_update.headline(hopper)["official_s_per_update_min"] == 0.025
+    assert redq_update.headline(hopper)["official_over_redq_rounds"]["median"] == 1.6
