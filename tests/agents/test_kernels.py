@@ -15,8 +15,8 @@ from agents.drqv2 import DrQv2Agent, DrQv2Config
 from agents.pixel_sac import PixelSACAgent, PixelSACConfig
 from agents.replay import Replay, ReplayConfig
 from agents.sac import SACAgent, SACConfig
-from agents.types import Batch
 from harness import kernels as picker
+from tests.agents.test_sac import ToySampler
 
 
 def _drqv2():
@@ -106,19 +106,6 @@ def test_a_loaded_checkpoint_keeps_this_machines_pick_not_the_savers():
 
 # -------------------------------------------------------------------- the critics' one-output layer
 
-class _Bandit:
-    """Random transitions of a 3-dim observation, 2-dim action task (a Sampler)."""
-
-    def __init__(self, seed: int = 0):
-        self.gen = torch.Generator().manual_seed(seed)
-
-    def sample(self, batch_size: int) -> Batch:
-        g = self.gen
-        obs, next_obs = torch.randn(batch_size, 3, generator=g), torch.randn(batch_size, 3, generator=g)
-        action = torch.rand(batch_size, 2, generator=g) * 2 - 1
-        return Batch(obs, action, torch.randn(batch_size, 1, generator=g), torch.full((batch_size, 1), 0.99), next_obs)
-
-
 _SAC_CONFIGS = {
     "redq": SACConfig(num_critics=10, num_min=2, utd=4, hidden=32, batch_size=16, policy_loss="mean"),
     "droq": SACConfig(num_critics=2, utd=4, hidden=32, batch_size=16, dropout=0.01, layer_norm=True),
@@ -184,7 +171,7 @@ def test_whole_sac_updates_are_bitwise_the_same_under_either_head(name):
         agent = SACAgent(3, 2, _SAC_CONFIGS[name], seed=0)
         agent.use_kernels({"critic_head": option})
         assert agent.critic.head_backward == agent.critic_target.head_backward == option
-        sampler = _Bandit()
+        sampler = ToySampler(obs_dim=3, action_dim=2, discount=0.99)
         for _ in range(3):
             agent.update(sampler, 10_000)
         results.append([p.detach().clone() for m in (agent.actor, agent.critic, agent.critic_target)
