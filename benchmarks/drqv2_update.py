@@ -18,7 +18,8 @@ interleaved rounds:
 - ``official``: facebookresearch/drqv2's own update, unchanged (``benchmarks.official``), where
   ``DRQV2_OFFICIAL`` names a checkout: the anchor of the speed goal.
 - ``fp32_encoder_only``: the encoder's share of ``fp32`` (two forwards, one backward).
-Then the roofline (``benchmarks.roofline``) and the profiler's top rows for ``fp32``.
+Then the roofline (``benchmarks.roofline``; its kernels timed once more after every round for
+``by_round``) and the profiler's top rows for ``fp32``.
 """
 
 from __future__ import annotations
@@ -125,8 +126,10 @@ def variants(device: str, quick: bool, glibc: bool,
     return out
 
 
-def time_updates(replay: Replay, learners: dict, rounds: int, repeats: int, progress=None) -> dict[str, list[float]]:
-    """Seconds per update of each learner, in interleaved rounds so a noisy CPU slows them alike."""
+def time_updates(replay: Replay, learners: dict, rounds: int, repeats: int, progress=None,
+                 after_round: Callable[[], None] | None = None) -> dict[str, list[float]]:
+    """Seconds per update of each learner, in interleaved rounds so a noisy CPU slows them alike;
+    ``after_round`` runs after each timed round (the roofline's kernels, timed in the same load)."""
     times: dict[str, list[float]] = {name: [] for name in learners}
     own = torch.get_num_threads()
     step = 2
@@ -147,6 +150,8 @@ def time_updates(replay: Replay, learners: dict, rounds: int, repeats: int, prog
                 what = f"{name} round {r}/{rounds}" if r else f"{name} warm-up"
                 progress(what, {"s_per_update": round(times[name][-1], 4)} if r else
                          {"s": round(time.perf_counter() - t, 3)})
+        if r > 0 and after_round is not None:
+            after_round()
     return times
 
 
@@ -228,7 +233,13 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
                            "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats,
                            "kernel_picks": {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
                                             for name, p in picks.items()}}
-    times = time_updates(replay, learners, rounds, repeats, progress)
+    rates: list[tuple[list[dict], list[dict]]] = []  # the encoder's passes and the matmuls alone, after each round
+
+    def kernels_alone() -> None:
+        rates.append((roofline.conv_rates(LAYERS, 256, repeats=1), roofline.gemm_rates(GEMMS, repeats=1)))
+
+    with_roofline = not glibc and device == "cpu"
+    times = time_updates(replay, learners, rounds, repeats, progress, kernels_alone if with_roofline else None)
     for name, ts in times.items():
         out[f"{name}_s_per_update_min"] = round(min(ts), 4)
         out[f"{name}_s_per_update_median"] = round(statistics.median(ts), 4)
@@ -237,7 +248,7 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
         out["official_over_fp32_rounds"] = isa.paired_ratio(times["official"], times["fp32"])
     else:
         out.update(official.missing(official.DRQV2_ENV, "facebookresearch/drqv2"))
-    if glibc or device != "cpu":
+    if not with_roofline:
         return out
     if "bf16_autocast" not in learners:
         out["bf16_autocast"] = isa.NO_BF16
@@ -254,9 +265,13 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
         off = learners["official"][0]
         out["roofline"]["official"] = roofline.limit(roofline.count_flops(lambda: off.update(replay, 2)), conv, gemm,
                                                      out["official_s_per_update_min"], conv_uses)
+    out["roofline"]["by_round"] = roofline.by_round(flops, rates, times["fp32"], conv_uses,
+                                                    times["official"] if "official" in times else None)
     out["profile_fp32"] = roofline.profile_rows(lambda: ours.update(replay, 4))
     if progress is not None:
         progress("roofline", {k: v for k, v in out["roofline"]["fp32"].items() if not isinstance(v, list)})
+        progress("roofline by round", {k: v["median"] for k, v in out["roofline"]["by_round"].items()
+                                       if isinstance(v, dict)})
     return out
 
 

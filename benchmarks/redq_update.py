@@ -24,8 +24,8 @@ and "env steps per hour" at G=20 counting updates only. On a CPU each ISA (the m
 the AVX2 cap) and allocator runs in its own child process (``benchmarks.isa``); within one the
 variants run in interleaved rounds, and the report gives the fastest and the median round (wall
 clock) and the fastest round's process CPU time per update. Then the roofline
-(``benchmarks.roofline``: FLOPs per update against the update's own matmul shapes alone) and the
-profiler's top rows.
+(``benchmarks.roofline``: FLOPs per update against the update's own matmul shapes alone, timed
+once more after every round for ``by_round``) and the profiler's top rows.
 """
 
 from __future__ import annotations
@@ -202,12 +202,15 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
             wall, _ = _time_round(learner, replay, utd, utd, threads)
             if progress is not None:
                 progress(f"{shape} {name} warm-up", {"s": round(wall * utd, 3)})
+        rates: list[tuple[list[dict], list[dict]]] = []  # the matmul shapes alone, after each round
         for r in range(rounds):
             for name, (learner, utd, threads) in learning.items():
                 times[name].append(_time_round(learner, replay, utd, min_updates, threads))
                 if progress is not None:
                     progress(f"{shape} {name} round {r + 1}/{rounds}",
                              {"s_per_update": round(times[name][-1][0], 5), "cpu_s_per_update": round(times[name][-1][1], 5)})
+            if not glibc:
+                rates.append(([], roofline.gemm_rates(gemms(obs_dim, action_dim), repeats=1 if quick else 2)))
         row: dict[str, Any] = {}
         for name, ts in times.items():
             wall, cpu = [t[0] for t in ts], [t[1] for t in ts]
@@ -240,6 +243,12 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
                 off = learning["official"][0]
                 off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
                 row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
+            row["roofline"]["by_round"] = roofline.by_round(
+                flops, rates, [t[0] for t in times["redq"]],
+                official_s=[t[0] for t in times["official"]] if "official" in times else None)
+            if progress is not None:
+                progress(f"{shape} roofline by round", {k: v["median"] for k, v in row["roofline"]["by_round"].items()
+                                                        if isinstance(v, dict)})
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
         results["kernel_picks"].update({f"{shape}/{which}/{name}": {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
                                         for which, m in measured.items() for name, p in m.items()})

@@ -11,6 +11,10 @@ GEMM shapes reach alone, and the time those rates put under it.
   FLOPs at the fastest matmul rate (the roofline limit), and the floor of the kernels as they
   are (each pass the update runs at its own measured time); ``over_limit`` is the measured time
   over the limit.
+* ``by_round``: the same limits from rates measured again in every timing round, right after the
+  learners' timings, and each round's time over its own round's limits (``isa.paired_ratio``):
+  the machine's load moves a kernel alone as much as the update it bounds, so a limit timed once,
+  minutes from the rounds, can land on a quieter or a busier moment than they did.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from collections.abc import Callable, Iterable
 
 import torch
 import torch.nn.functional as F
+
+from benchmarks import isa
 
 CONV_OPS = ("convolution", "convolution_backward", "_convolution")
 
@@ -83,6 +89,17 @@ def gemm_rates(shapes: Iterable[tuple[int, ...]], repeats: int = 3) -> list[dict
     return rows
 
 
+def _bounds(flops: dict[str, float], conv: list[dict], gemm: list[dict],
+            conv_uses: Callable[[dict], int] | None) -> tuple[float, float]:
+    """(peak limit, kernel floor) in seconds, unrounded: :func:`limit`'s two bounds."""
+    conv_peak = max((r["gflop_per_s"] for r in conv), default=0.0)
+    gemm_peak = max(r["gflop_per_s"] for r in gemm)
+    own_gemm = max(r["gflop_per_s"] for r in gemm[:-1]) if len(gemm) > 1 else gemm_peak
+    peak = (flops["conv_gflop"] / conv_peak if conv_peak else 0.0) + flops["matmul_gflop"] / gemm_peak
+    floor = sum(r["ms"] / 1e3 * conv_uses(r) for r in conv) if conv_uses else 0.0
+    return peak, floor + flops["matmul_gflop"] / own_gemm
+
+
 def limit(flops: dict[str, float], conv: list[dict], gemm: list[dict], measured_s: float,
           conv_uses: Callable[[dict], int] | None = None) -> dict:
     """The update's limits on these kernels and where the measured time stands against them.
@@ -93,18 +110,33 @@ def limit(flops: dict[str, float], conv: list[dict], gemm: list[dict], measured_
     measured pass) at their own measured times, plus the matmuls at the fastest of the update's
     own shapes (the last ``gemm`` row, the square peak, left out): what these kernels cost alone.
     """
-    conv_peak = max((r["gflop_per_s"] for r in conv), default=0.0)
-    gemm_peak = max(r["gflop_per_s"] for r in gemm)
-    own_gemm = max(r["gflop_per_s"] for r in gemm[:-1]) if len(gemm) > 1 else gemm_peak
-    peak = (flops["conv_gflop"] / conv_peak if conv_peak else 0.0) + flops["matmul_gflop"] / gemm_peak
-    floor = sum(r["ms"] / 1e3 * conv_uses(r) for r in conv) if conv_uses else 0.0
-    floor += flops["matmul_gflop"] / own_gemm
+    peak, floor = _bounds(flops, conv, gemm, conv_uses)
     return {"gflop": round(flops["gflop"], 2), "conv_gflop": round(flops["conv_gflop"], 2),
             "matmul_gflop": round(flops["matmul_gflop"], 2),
-            "achievable_conv_gflop_per_s": conv_peak, "achievable_gemm_gflop_per_s": gemm_peak,
+            "achievable_conv_gflop_per_s": max((r["gflop_per_s"] for r in conv), default=0.0),
+            "achievable_gemm_gflop_per_s": max(r["gflop_per_s"] for r in gemm),
             "achieved_gflop_per_s": round(flops["gflop"] / measured_s, 1), "measured_s": round(measured_s, 4),
             "limit_s": round(peak, 4), "over_limit": round(measured_s / peak, 2),
             "kernel_floor_s": round(floor, 4), "over_kernel_floor": round(measured_s / floor, 2)}
+
+
+def by_round(flops: dict[str, float], rates: list[tuple[list[dict], list[dict]]], measured_s: list[float],
+             conv_uses: Callable[[dict], int] | None = None, official_s: list[float] | None = None) -> dict:
+    """:func:`limit` round by round: ``rates`` holds each round's (conv, gemm) rows, measured
+    right after that round's ``measured_s``. ``over_limit`` and ``over_kernel_floor``: each
+    round's time over its own round's bounds. With ``official_s`` (the official update's rounds),
+    ``official_over_limit`` / ``official_over_kernel_floor``: the official's time over the bounds
+    of ``flops`` (ours), i.e. the most any update of this arithmetic could lead it by in that
+    round (ours at the peak limit, or every kernel at its rate alone)."""
+    bounds = [_bounds(flops, conv, gemm, conv_uses) for conv, gemm in rates]
+    peaks, floors = [b[0] for b in bounds], [b[1] for b in bounds]
+    out = {"limit_s": [round(b, 5) for b in peaks], "kernel_floor_s": [round(b, 5) for b in floors],
+           "over_limit": isa.paired_ratio(measured_s, peaks),
+           "over_kernel_floor": isa.paired_ratio(measured_s, floors)}
+    if official_s is not None:
+        out["official_over_limit"] = isa.paired_ratio(official_s, peaks)
+        out["official_over_kernel_floor"] = isa.paired_ratio(official_s, floors)
+    return out
 
 
 def profile_rows(fn: Callable[[], object], rows: int = 10) -> list[dict]:

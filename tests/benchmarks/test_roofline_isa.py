@@ -129,3 +129,20 @@ def test_the_redq_benchs_headline_leaves_out_an_official_update_that_did_not_run
     hopper.update(official={"s_per_update_min": 0.025}, official_over_redq_rounds={"rounds": [1.6], "median": 1.6})
     assert redq_update.headline(hopper)["official_s_per_update_min"] == 0.025
     assert redq_update.headline(hopper)["official_over_redq_rounds"]["median"] == 1.6
+
+
+def test_limits_by_round_set_each_round_against_its_own_rates():
+    flops = {"gflop": 2.0, "conv_gflop": 0.0, "matmul_gflop": 2.0}
+    quiet = ([], [{"gflop_per_s": 100.0}, {"gflop_per_s": 200.0}])  # own shape, then the square peak
+    busy = ([], [{"gflop_per_s": 50.0}, {"gflop_per_s": 100.0}])  # the same kernels at half speed
+    out = roofline.by_round(flops, [quiet, busy], measured_s=[0.02, 0.04], official_s=[0.05, 0.08])
+    assert out["limit_s"] == [0.01, 0.02] and out["kernel_floor_s"] == [0.02, 0.04]
+    # the busy round is slower, and so are its bounds: each round reads the same
+    assert out["over_limit"] == {"rounds": [2.0, 2.0], "median": 2.0}
+    assert out["over_kernel_floor"] == {"rounds": [1.0, 1.0], "median": 1.0}
+    assert out["official_over_limit"]["rounds"] == [5.0, 4.0]
+    assert out["official_over_kernel_floor"] == {"rounds": [2.5, 2.0], "median": 2.25}
+    # one bound timed in the quiet round for both would have read the busy round as 2x further off
+    once = [roofline.limit(flops, *quiet, measured_s=m)["over_kernel_floor"] for m in (0.02, 0.04)]
+    assert once == [1.0, 2.0]
+    assert "official_over_limit" not in roofline.by_round(flops, [quiet], measured_s=[0.02])
