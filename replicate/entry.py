@@ -11,6 +11,14 @@ def _as_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _forget_interrupts_handled() -> None:
+    """CPython marks a KeyboardInterrupt that leaves any ``exec`` of a string as unhandled, even
+    one caught further up (dataclasses and namedtuple build their methods that way, so Ctrl-C
+    during start-up's imports often lands in one), and ``python -m`` then ends by SIGINT (-2)
+    instead of our 130. Each ``exec`` of a string clears the mark as it starts."""
+    exec("")
+
+
 def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     if hasattr(signal, "SIGTERM"):
@@ -25,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         standalone.active = False
+        _forget_interrupts_handled()  # whatever reached here was handled, or is not an interrupt
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ FILES = ("tests/harness/test_faults.py", "tests/harness/test_extend_and_time_che
 KINDS = (
     ("SIGINT or SIGTERM at a point of a run or of the CLI", ("test_signal_exits_130", "sigterm_or_ctrl_c_at_cli_start_up",
      "sigterm_to_a_local_pool_parent", "mid_episode_interrupt", "a_second_signal_during_a_checkpoint_write",
-     "an_interrupted_sweep_says")),
+     "an_interrupted_sweep_says", "interrupt_that_passed_through_an_exec")),
     ("SIGKILL (at completion, at every checkpoint write of a chain)", ("sigkill_at",)),
     ("a native death, kill or Ctrl-C of a supervised run", ("dies_natively", "supervised_run_stopped_or_killed",
                                                            "ctrl_c_to_a_supervised")),

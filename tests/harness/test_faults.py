@@ -796,6 +796,41 @@ def test_sigterm_or_ctrl_c_at_cli_start_up_exits_130_without_a_traceback(tmp_pat
         assert "Traceback" not in err and "interrupted" in err
 
 
+INTERRUPT_IN_EXEC = """
+import sys
+import replicate.cli
+from replicate import entry
+
+
+def caught(argv):  # cli.main's own handler, reached by an interrupt that passed through an exec
+    try:
+        exec("raise KeyboardInterrupt")
+    except KeyboardInterrupt:
+        return 130
+
+
+def uncaught(argv):  # start-up's: entry.main catches it
+    exec("raise KeyboardInterrupt")
+
+
+replicate.cli.main = caught if sys.argv[1] == "caught" else uncaught
+sys.exit(entry.main([]))
+"""
+
+
+@pytest.mark.parametrize("where", ["caught", "uncaught"])
+def test_an_interrupt_that_passed_through_an_exec_still_exits_130_under_python_m(where, tmp_path):
+    """The start-up test above failed in 5 of 120 tries (-2, killed by SIGINT, after our "interrupted"
+    line): CPython marks a KeyboardInterrupt leaving any exec of a string (a dataclass's methods
+    are built that way) as unhandled, and ``python -m`` then re-raises SIGINT at exit. Here the
+    interrupt passes through one every time."""
+    (tmp_path / "interrupt_in_exec.py").write_text(INTERRUPT_IN_EXEC)
+    p = subprocess.run([sys.executable, "-m", "interrupt_in_exec", where], cwd=tmp_path, env=ENV,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    no_traceback(p)
+
+
 POOL = """
 import sys, signal
 from pathlib import Path
