@@ -231,8 +231,7 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
     learners = variants(device, quick, glibc, {name: p.option for name, p in picks.items()})
     out: dict[str, Any] = {"device": device, "threads": torch.get_num_threads(), "batch": 256,
                            "frames": "84x84x9", "rounds": rounds, "updates_per_round": repeats,
-                           "kernel_picks": {name: {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
-                                            for name, p in picks.items()}}
+                           "kernel_picks": {name: isa.pick_row(p) for name, p in picks.items()}}
     rates: list[tuple[list[dict], list[dict]]] = []  # the encoder's passes and the matmuls alone, after each round
 
     def kernels_alone() -> None:
@@ -270,8 +269,7 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
     out["profile_fp32"] = roofline.profile_rows(lambda: ours.update(replay, 4))
     if progress is not None:
         progress("roofline", {k: v for k, v in out["roofline"]["fp32"].items() if not isinstance(v, list)})
-        progress("roofline by round", {k: v["median"] for k, v in out["roofline"]["by_round"].items()
-                                       if isinstance(v, dict)})
+        progress("roofline by round", roofline.medians(out["roofline"]["by_round"]))
     return out
 
 

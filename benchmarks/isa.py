@@ -101,6 +101,11 @@ def measure_each(module: str, kwargs: dict[str, Any], allocators: tuple[str, ...
     return out
 
 
+def pick_row(p) -> dict[str, Any]:
+    """A ``harness.kernels.Pick`` as a bench child reports it (``summary`` reads its option)."""
+    return {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
+
+
 def paired_ratio(slow: list[float], fast: list[float]) -> dict[str, Any]:
     """``slow / fast`` round by round, and its median. The benches time the official update right
     after ours in every round, so a round's two figures were taken seconds apart, under about the

@@ -247,10 +247,9 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
                 flops, rates, [t[0] for t in times["redq"]],
                 official_s=[t[0] for t in times["official"]] if "official" in times else None)
             if progress is not None:
-                progress(f"{shape} roofline by round", {k: v["median"] for k, v in row["roofline"]["by_round"].items()
-                                                        if isinstance(v, dict)})
+                progress(f"{shape} roofline by round", roofline.medians(row["roofline"]["by_round"]))
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
-        results["kernel_picks"].update({f"{shape}/{which}/{name}": {"option": p.option, "ms": p.ms, "refused": list(p.refused)}
+        results["kernel_picks"].update({f"{shape}/{which}/{name}": isa.pick_row(p)
                                         for which, m in measured.items() for name, p in m.items()})
         results["shapes"][shape] = {"obs_dim": obs_dim, "action_dim": action_dim, **row}
     return {**results, **headline(results["shapes"]["hopper"])}

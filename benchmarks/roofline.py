@@ -139,6 +139,11 @@ def by_round(flops: dict[str, float], rates: list[tuple[list[dict], list[dict]]]
     return out
 
 
+def medians(rounds: dict) -> dict[str, float]:
+    """:func:`by_round`'s ratios, the median of each (the bench's progress line)."""
+    return {k: v["median"] for k, v in rounds.items() if isinstance(v, dict)}
+
+
 def profile_rows(fn: Callable[[], object], rows: int = 10) -> list[dict]:
     """The top ``rows`` ops by self CPU time over one call of ``fn`` (torch.profiler)."""
     from torch.profiler import ProfilerActivity, profile
