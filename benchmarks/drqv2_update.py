@@ -273,13 +273,14 @@ def measure(rounds: int = 3, repeats: int = 2, quick: bool = False, progress=Non
     return out
 
 
-def run(device: str = "cpu", papers=None, rounds: int = 3, repeats: int = 2, quick: bool = False,
-        progress=None) -> dict:
+def run(device: str = "cpu", papers=None, rounds: int | None = None, repeats: int | None = None,
+        quick: bool = False, progress=None) -> dict:
     """Each variant under this machine's own ISA and the AVX2 cap (a child process each, the
-    tuned allocator and glibc's), the roofline, and the loop's frames per hour (``quick``: 1
-    round of 1 update, no compiled variant, a 50-step loop)."""
-    if quick:
-        rounds, repeats = 1, 1
+    tuned allocator and glibc's), the roofline, and the loop's frames per hour: 3 rounds of 2
+    updates, or under ``quick`` 1 of 1, no compiled variant and a 50-step loop; ``rounds`` and
+    ``repeats``, where given, hold either way. Without ``papers`` (no simulator), no loop."""
+    rounds = rounds if rounds is not None else (1 if quick else 3)
+    repeats = repeats if repeats is not None else (1 if quick else 2)
     kwargs = {"rounds": rounds, "repeats": repeats, "quick": quick}
     if device == "cpu":
         out: dict[str, Any] = {"device": device, "isa": isa.measure_each(__name__, kwargs, ("tuned", "glibc"), progress)}
