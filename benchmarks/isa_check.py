@@ -173,7 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     size = SIZES["tiny" if a.tiny else "loan"]
     for bench in (("redq", "drqv2") if a.bench == "all" else (a.bench,)):
         start = time.monotonic()
-        result = run_bench(bench, size[bench], Progress(f"{bench}-update"))
+        try:
+            result = run_bench(bench, size[bench], Progress(f"{bench}-update"))
+        except (KeyboardInterrupt, RuntimeError) as e:  # a bench child that failed says why on stderr
+            print(f"isa_check: {bench} {'interrupted' if isinstance(e, KeyboardInterrupt) else e}; the benches "
+                  f"that ended are in {out}", file=sys.stderr, flush=True)
+            return 130 if isinstance(e, KeyboardInterrupt) else 1
         result["isa_check"] = {"cpu": facts, "size": size[bench], "seconds": round(time.monotonic() - start, 1)}
         (out / f"isa_{bench}.json").write_text(json.dumps(result, indent=2, default=str))
         rows = margins(bench, result)

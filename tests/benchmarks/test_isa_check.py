@@ -92,3 +92,20 @@ def test_pinning_takes_separate_physical_cores_not_two_hyperthreads_of_one(monke
     assert isa_check.pin(2) == [0, 2] == chosen[-1]
     monkeypatch.setattr(isa_check, "_core", lambda cpu: None)  # no topology to read: the first two
     assert isa_check.pin(2) == [0, 1]
+
+
+def test_a_bench_that_fails_ends_the_check_with_one_line_and_keeps_what_ended(tmp_path: Path, monkeypatch,
+                                                                             capsys) -> None:
+    def run_bench(bench, size, progress):
+        if bench == "drqv2":
+            raise RuntimeError("bench child benchmarks.drqv2_update (native, tuned) exited 1")
+        return {"isa": {"native": {"same_as": "native"}}}
+
+    monkeypatch.setattr(isa_check, "run_bench", run_bench)
+    monkeypatch.setattr(isa_check, "pin", lambda cores: [0])
+    assert isa_check.main(["all", "--out", str(tmp_path), "--official", str(tmp_path)]) == 1
+    assert json.loads((tmp_path / "isa_redq.json").read_text())["isa_check"]["size"] == isa_check.SIZES["loan"]["redq"]
+    assert not (tmp_path / "isa_drqv2.json").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"isa_check: drqv2 bench child benchmarks.drqv2_update (native, tuned) exited 1; the benches "
+                   f"that ended are in {tmp_path}"]
