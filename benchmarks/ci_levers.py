@@ -28,6 +28,8 @@ from typing import Any
 
 import torch
 
+from harness import provenance
+
 PIXEL_PAPERS = ("drqv2", "drq", "rad")
 
 
@@ -191,7 +193,8 @@ def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None,
     keep_freed_memory()  # as every run does (harness.runner)
     torch.set_num_threads(1)
     names = [n for n in PIXEL_PAPERS if papers and n in papers and (only is None or n == only)]
-    out: dict[str, Any] = {"threads": 1, "cpu": _cpu(), "bf16_matrix_units": _has_amx(), "workers": workers,
+    out: dict[str, Any] = {"threads": 1, "cpu": provenance.machine()["cpu"],
+                           "bf16_matrix_units": "amx_bf16" in provenance.cpu_flags(), "workers": workers,
                            "steps_per_lever": steps}
     for name in names:
         paper = papers[name]
@@ -215,21 +218,3 @@ def run(papers=None, steps: int = 40, workers: int = 2, only: str | None = None,
         if out[name]["placement_s_per_update"]:
             say(f"{name} placement", out[name]["placement_s_per_update"])
     return out
-
-
-def _cpu() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
-
-
-def _has_amx() -> bool:
-    try:
-        return "amx_bf16" in open("/proc/cpuinfo").read()
-    except OSError:
-        return False
-

@@ -21,13 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from benchmarks import Progress, official
+from harness import provenance
 
 SIZES: dict[str, dict[str, dict[str, int]]] = {
     # The benches' own rounds, without the compiled variants (quick=True), whose compilation would
@@ -42,18 +42,8 @@ def cpu_facts() -> dict[str, Any]:
     """The CPU's model and the instruction sets the margins depend on, and what torch runs."""
     import torch
 
-    model, flags = platform.processor(), set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name":
-                model = value.strip()
-            elif key.strip() == "flags":
-                flags = set(value.split())
-                break
-    except OSError:
-        pass
-    return {"model": model, "avx2": "avx2" in flags, "avx512f": "avx512f" in flags,
+    flags = provenance.cpu_flags()
+    return {"model": provenance.machine()["cpu"], "avx2": "avx2" in flags, "avx512f": "avx512f" in flags,
             "avx512_bf16": "avx512_bf16" in flags, "amx": "amx_tile" in flags,
             "cpus_visible": len(os.sched_getaffinity(0)), "torch": torch.__version__,
             "aten_capability": torch.backends.cpu.get_cpu_capability()}

@@ -38,15 +38,26 @@ def versions() -> dict[str, str]:
     return out
 
 
-def machine() -> dict[str, str | int]:
-    cpu = platform.processor() or platform.machine()
+def _cpuinfo(key: str) -> str | None:
+    """The first ``key`` line of /proc/cpuinfo (Linux), or None."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+            name, _, value = line.partition(":")
+            if name.strip() == key:
+                return value.strip()
     except OSError:
         pass
+    return None
+
+
+def cpu_flags() -> set[str]:
+    """The CPU's instruction-set flags as the kernel lists them (avx2, avx512f, amx_bf16, ...);
+    empty where /proc/cpuinfo is not there."""
+    return set((_cpuinfo("flags") or "").split())
+
+
+def machine() -> dict[str, str | int]:
+    cpu = _cpuinfo("model name") or platform.processor() or platform.machine()
     out = {"host": platform.node(), "platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count() or 0}
     if "torch" in sys.modules:  # the kernels that ran: one numerical stream per ISA
         out["cpu_capability"] = cpu_capability()
