@@ -30,8 +30,9 @@ from benchmarks import Progress, official
 from harness import provenance
 
 SIZES: dict[str, dict[str, dict[str, int]]] = {
-    # The benches' own rounds, without the compiled variants (quick=True), whose compilation would
-    # take a third of a loan: 2-3 minutes an ISA each on this project's 2-core EPYC.
+    # The benches' own rounds, without the compiled variants (quick=True): their compilation adds
+    # about 1 (REDQ) and 2 (DrQ-v2) minutes an ISA to the 2.5 and 1.8 these take on this project's
+    # 2-core EPYC (from the full benches' times), which two ISAs could not spare in a loan.
     "loan": {"redq": {"rounds": 7, "min_updates": 40}, "drqv2": {"rounds": 3, "repeats": 2}},
     "tiny": {"redq": {"rounds": 1, "min_updates": 2}, "drqv2": {"rounds": 1, "repeats": 1}},
 }
