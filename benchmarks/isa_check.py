@@ -47,7 +47,7 @@ def cpu_facts() -> dict[str, Any]:
     return {"model": provenance.machine()["cpu"], "avx2": "avx2" in flags, "avx512f": "avx512f" in flags,
             "avx512_bf16": "avx512_bf16" in flags, "amx": "amx_tile" in flags,
             "cpus_visible": len(os.sched_getaffinity(0)), "torch": torch.__version__,
-            "aten_capability": torch.backends.cpu.get_cpu_capability()}
+            "aten_capability": provenance.cpu_capability()}
 
 
 def _core(cpu: int) -> tuple[str, str] | None:

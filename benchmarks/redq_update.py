@@ -271,7 +271,7 @@ def run(rounds: int | None = None, min_updates: int | None = None, quick: bool =
     """Every learner on both shapes under this machine's own ISA and the AVX2 cap (a child
     process each, the tuned allocator and glibc's): 7 rounds of at least 40 updates, or under
     ``quick`` 2 of 20 and no compiled variant; ``rounds`` and ``min_updates``, where given, hold
-    either way (benchmarks/isa_check.sh sizes a borrowed machine's run so)."""
+    either way (``benchmarks.isa_check`` sizes a borrowed machine's run so)."""
     rounds = rounds if rounds is not None else (2 if quick else 7)
     min_updates = min_updates if min_updates is not None else (20 if quick else 40)
     kwargs = {"rounds": rounds, "min_updates": min_updates, "quick": quick}
