@@ -122,6 +122,9 @@ def margins(bench: str, result: dict[str, Any]) -> list[dict[str, Any]]:
                 "over_kernel_floor": _median(by_round.get("over_kernel_floor")),
                 "official_over_limit": _median(by_round.get("official_over_limit")),
                 "official_over_kernel_floor": _median(by_round.get("official_over_kernel_floor")),
+                **({"over_eager_limit": _median(by_round.get("over_eager_limit")),
+                    "official_over_eager_limit": _median(by_round.get("official_over_eager_limit"))}
+                   if "eager_limit_s" in by_round else {}),
             })
     return rows
 

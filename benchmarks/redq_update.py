@@ -25,7 +25,8 @@ the AVX2 cap) and allocator runs in its own child process (``benchmarks.isa``); 
 variants run in interleaved rounds, and the report gives the fastest and the median round (wall
 clock) and the fastest round's process CPU time per update. Then the roofline
 (``benchmarks.roofline``: FLOPs per update against the update's own matmul shapes alone, timed
-once more after every round for ``by_round``) and the profiler's top rows.
+once more after every round for ``by_round``, with ``near_empty``'s time in each round for the
+eager limit) and the profiler's top rows.
 """
 
 from __future__ import annotations
@@ -179,6 +180,15 @@ def learners(obs_dim: int, action_dim: int, quick: bool, glibc: bool,
     return out
 
 
+def near_empty(obs_dim: int, action_dim: int, picks: dict[str, str]) -> SACAgent:
+    """Ours with 8 hidden units and a batch of 8: the same op sequence as ``redq`` (the bench
+    checks it with ``roofline.op_count``) on tensors a thousandth the size, so its time per
+    gradient update is the ops' fixed cost (``roofline``'s eager limit)."""
+    agent = SACAgent(obs_dim, action_dim, replace(CONFIGS["redq"], hidden=8, batch_size=8), seed=0)
+    agent.use_kernels(picks)
+    return agent
+
+
 def gemms(obs_dim: int, action_dim: int) -> tuple[tuple[int, ...], ...]:
     """The update's matmuls (the ten critics batched, the actor) and the square sgemm peak."""
     return ((10, 256, obs_dim + action_dim, 256), (10, 256, 256, 256), (256, obs_dim, 256), (256, 256, 256),
@@ -195,22 +205,27 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
     for shape, (obs_dim, action_dim) in SHAPES.items():
         replay = filled_replay(obs_dim, action_dim)
         measured = {which: kernel_picks(cfg, obs_dim, action_dim) for which, cfg in CONFIGS.items()}
-        learning = learners(obs_dim, action_dim, quick, glibc,
-                            {k: {name: p.option for name, p in m.items()} for k, m in measured.items()})
+        picks = {k: {name: p.option for name, p in m.items()} for k, m in measured.items()}
+        learning = learners(obs_dim, action_dim, quick, glibc, picks)
         times: dict[str, list[tuple[float, float]]] = {name: [] for name in learning}
         for name, (learner, utd, threads) in learning.items():  # warm-up (and compilation)
             wall, _ = _time_round(learner, replay, utd, utd, threads)
             if progress is not None:
                 progress(f"{shape} {name} warm-up", {"s": round(wall * utd, 3)})
         rates: list[tuple[list[dict], list[dict]]] = []  # the matmul shapes alone, after each round
+        fixed: list[float] = []  # and the op sequence's fixed cost (``near_empty``)
+        empty = None if glibc else near_empty(obs_dim, action_dim, picks["redq"])
+        if empty is not None:
+            _time_round(empty, replay, 20, 20)
         for r in range(rounds):
             for name, (learner, utd, threads) in learning.items():
                 times[name].append(_time_round(learner, replay, utd, min_updates, threads))
                 if progress is not None:
                     progress(f"{shape} {name} round {r + 1}/{rounds}",
                              {"s_per_update": round(times[name][-1][0], 5), "cpu_s_per_update": round(times[name][-1][1], 5)})
-            if not glibc:
+            if empty is not None:
                 rates.append(([], roofline.gemm_rates(gemms(obs_dim, action_dim), repeats=1 if quick else 2)))
+                fixed.append(_time_round(empty, replay, 20, min_updates)[0])
         row: dict[str, Any] = {}
         for name, ts in times.items():
             wall, cpu = [t[0] for t in ts], [t[1] for t in ts]
@@ -237,15 +252,20 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
             ours = learning["redq"][0]
             flops = roofline.count_flops(lambda: ours.update(replay, 0))
             flops = {k: v / 20 for k, v in flops.items()}  # per gradient update
+            ops = {"redq": roofline.op_count(lambda: ours.update(replay, 0)),
+                   "near_empty": roofline.op_count(lambda: empty.update(replay, 0))}
+            if ops["redq"] != ops["near_empty"]:  # not the same ops: its time bounds nothing
+                fixed = None
             gemm = roofline.gemm_rates(gemms(obs_dim, action_dim), repeats=3 if quick else 10)
-            row["roofline"] = {"gemm": gemm, "redq": roofline.limit(flops, [], gemm, best("redq"))}
+            row["roofline"] = {"gemm": gemm, "ops_per_call": ops, "fixed_s": fixed and [round(f, 6) for f in fixed],
+                               "redq": roofline.limit(flops, [], gemm, best("redq"), fixed_s=fixed and min(fixed))}
             if "official" in learning:
                 off = learning["official"][0]
                 off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
                 row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
             row["roofline"]["by_round"] = roofline.by_round(
                 flops, rates, [t[0] for t in times["redq"]],
-                official_s=[t[0] for t in times["official"]] if "official" in times else None)
+                official_s=[t[0] for t in times["official"]] if "official" in times else None, fixed_s=fixed)
             if progress is not None:
                 progress(f"{shape} roofline by round", roofline.medians(row["roofline"]["by_round"]))
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))

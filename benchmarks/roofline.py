@@ -15,6 +15,12 @@ GEMM shapes reach alone, and the time those rates put under it.
   learners' timings, and each round's time over its own round's limits (``isa.paired_ratio``):
   the machine's load moves a kernel alone as much as the update it bounds, so a limit timed once,
   minutes from the rounds, can land on a quieter or a busier moment than they did.
+* ``fixed_s`` (where given): the update's cost with no arithmetic to speak of, the same op
+  sequence on near-empty tensors (``op_count`` checks it is the same), i.e. what Python, the
+  dispatcher, autograd and the allocator take per update. The peak limit plus it is the
+  **eager limit**: no update that runs these ops one by one can beat it, since a CPU op's fixed
+  cost and its arithmetic run one after the other on the calling thread. It matters where the
+  ops are small (REDQ's, about 1.6 ms of a 14 ms update here), not for DrQ-v2's 0.9 s.
 """
 
 from __future__ import annotations
@@ -89,6 +95,20 @@ def gemm_rates(shapes: Iterable[tuple[int, ...]], repeats: int = 3) -> list[dict
     return rows
 
 
+def op_count(fn: Callable[[], object]) -> int:
+    """ATen ops one call of ``fn`` calls (torch.profiler), not counting those an ATen op calls
+    itself (``cat`` narrows its inputs into slices only above a size): two calls that count the
+    same run the same op sequence, whatever their tensors' sizes."""
+    from torch.profiler import ProfilerActivity, profile
+
+    def aten(e) -> bool:
+        return e is not None and e.name.startswith("aten::")
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        fn()
+    return sum(1 for e in prof.events() if aten(e) and not aten(e.cpu_parent))
+
+
 def _bounds(flops: dict[str, float], conv: list[dict], gemm: list[dict],
             conv_uses: Callable[[dict], int] | None) -> tuple[float, float]:
     """(peak limit, kernel floor) in seconds, unrounded: :func:`limit`'s two bounds."""
@@ -101,7 +121,7 @@ def _bounds(flops: dict[str, float], conv: list[dict], gemm: list[dict],
 
 
 def limit(flops: dict[str, float], conv: list[dict], gemm: list[dict], measured_s: float,
-          conv_uses: Callable[[dict], int] | None = None) -> dict:
+          conv_uses: Callable[[dict], int] | None = None, fixed_s: float | None = None) -> dict:
     """The update's limits on these kernels and where the measured time stands against them.
 
     ``limit_s``: every convolution FLOP at the fastest convolution pass's rate and every matmul
@@ -109,33 +129,45 @@ def limit(flops: dict[str, float], conv: list[dict], gemm: list[dict], measured_
     ``kernel_floor_s``: the convolution passes the update runs (``conv_uses(row)`` of each
     measured pass) at their own measured times, plus the matmuls at the fastest of the update's
     own shapes (the last ``gemm`` row, the square peak, left out): what these kernels cost alone.
+    ``eager_limit_s``, with ``fixed_s``: the peak limit plus the op sequence's fixed cost.
     """
     peak, floor = _bounds(flops, conv, gemm, conv_uses)
+    eager = {} if fixed_s is None else {"fixed_s": round(fixed_s, 5), "eager_limit_s": round(peak + fixed_s, 4),
+                                        "over_eager_limit": round(measured_s / (peak + fixed_s), 2)}
     return {"gflop": round(flops["gflop"], 2), "conv_gflop": round(flops["conv_gflop"], 2),
             "matmul_gflop": round(flops["matmul_gflop"], 2),
             "achievable_conv_gflop_per_s": max((r["gflop_per_s"] for r in conv), default=0.0),
             "achievable_gemm_gflop_per_s": max(r["gflop_per_s"] for r in gemm),
             "achieved_gflop_per_s": round(flops["gflop"] / measured_s, 1), "measured_s": round(measured_s, 4),
             "limit_s": round(peak, 4), "over_limit": round(measured_s / peak, 2),
-            "kernel_floor_s": round(floor, 4), "over_kernel_floor": round(measured_s / floor, 2)}
+            "kernel_floor_s": round(floor, 4), "over_kernel_floor": round(measured_s / floor, 2), **eager}
 
 
 def by_round(flops: dict[str, float], rates: list[tuple[list[dict], list[dict]]], measured_s: list[float],
-             conv_uses: Callable[[dict], int] | None = None, official_s: list[float] | None = None) -> dict:
+             conv_uses: Callable[[dict], int] | None = None, official_s: list[float] | None = None,
+             fixed_s: list[float] | None = None) -> dict:
     """:func:`limit` round by round: ``rates`` holds each round's (conv, gemm) rows, measured
     right after that round's ``measured_s``. ``over_limit`` and ``over_kernel_floor``: each
     round's time over its own round's bounds. With ``official_s`` (the official update's rounds),
     ``official_over_limit`` / ``official_over_kernel_floor``: the official's time over the bounds
     of ``flops`` (ours), i.e. the most any update of this arithmetic could lead it by in that
-    round (ours at the peak limit, or every kernel at its rate alone)."""
+    round (ours at the peak limit, or every kernel at its rate alone). With ``fixed_s`` (each
+    round's fixed cost of the op sequence) the same for the eager limit: ``over_eager_limit``,
+    ``official_over_eager_limit`` (the most an update running these ops one by one could lead by)."""
     bounds = [_bounds(flops, conv, gemm, conv_uses) for conv, gemm in rates]
     peaks, floors = [b[0] for b in bounds], [b[1] for b in bounds]
     out = {"limit_s": [round(b, 5) for b in peaks], "kernel_floor_s": [round(b, 5) for b in floors],
            "over_limit": isa.paired_ratio(measured_s, peaks),
            "over_kernel_floor": isa.paired_ratio(measured_s, floors)}
+    eager = None if fixed_s is None else [p + f for p, f in zip(peaks, fixed_s, strict=True)]
+    if eager is not None:
+        out["eager_limit_s"] = [round(b, 5) for b in eager]
+        out["over_eager_limit"] = isa.paired_ratio(measured_s, eager)
     if official_s is not None:
         out["official_over_limit"] = isa.paired_ratio(official_s, peaks)
         out["official_over_kernel_floor"] = isa.paired_ratio(official_s, floors)
+        if eager is not None:
+            out["official_over_eager_limit"] = isa.paired_ratio(official_s, eager)
     return out
 
 

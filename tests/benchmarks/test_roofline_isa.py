@@ -146,3 +146,31 @@ def test_limits_by_round_set_each_round_against_its_own_rates():
     once = [roofline.limit(flops, *quiet, measured_s=m)["over_kernel_floor"] for m in (0.02, 0.04)]
     assert once == [1.0, 2.0]
     assert "official_over_limit" not in roofline.by_round(flops, [quiet], measured_s=[0.02])
+
+
+def test_the_eager_limit_adds_the_op_sequences_fixed_cost():
+    flops = {"gflop": 2.0, "conv_gflop": 0.0, "matmul_gflop": 2.0}
+    rates = [([], [{"gflop_per_s": 100.0}, {"gflop_per_s": 200.0}])] * 2
+    out = roofline.by_round(flops, rates, measured_s=[0.02, 0.03], official_s=[0.06, 0.06], fixed_s=[0.002, 0.005])
+    assert out["eager_limit_s"] == [0.012, 0.015]  # the peak limit, 10 ms, plus each round's fixed cost
+    assert out["over_eager_limit"]["rounds"] == [round(0.02 / 0.012, 3), 2.0]
+    assert out["official_over_eager_limit"]["rounds"] == [5.0, 4.0]
+    once = roofline.limit(flops, *rates[0], measured_s=0.02, fixed_s=0.002)
+    assert (once["eager_limit_s"], once["over_eager_limit"]) == (0.012, 1.67)
+    assert "eager_limit_s" not in roofline.by_round(flops, rates, measured_s=[0.02, 0.03])
+    assert "eager_limit_s" not in roofline.limit(flops, *rates[0], measured_s=0.02)
+
+
+def test_the_near_empty_update_runs_ours_op_sequence_and_another_pick_does_not():
+    from agents.sac import SACAgent
+    from benchmarks import redq_update
+
+    replay = redq_update.filled_replay(11, 3, n=600)
+    ours = SACAgent(11, 3, redq_update.CONFIGS["redq"], seed=0)
+    ours.use_kernels({"critic_head": "product"})
+    count = lambda agent: roofline.op_count(lambda: agent.update(replay, 0))  # noqa: E731
+    ours_ops = count(ours)
+    assert ours_ops > 20 * 100  # every op of G=20 gradient updates, each over a hundred
+    assert count(redq_update.near_empty(11, 3, {"critic_head": "product"})) == ours_ops
+    # the head's other backward is another sequence: the check that guards the eager limit can fail
+    assert count(redq_update.near_empty(11, 3, {"critic_head": "bmm"})) != ours_ops
