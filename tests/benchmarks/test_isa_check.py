@@ -33,6 +33,10 @@ def test_isa_check_runs_both_benches_tiny_without_a_simulator_or_the_official_co
         assert all(r["over_limit"] > 0 for r in timed)  # the roofline by round came with each row
         assert len({r["isa"] for r in rows if r["bench"] == bench}) == 2  # native and the AVX2 cap
     assert {r["shape"] for r in rows if r["bench"] == "redq" and "shape" in r} == {"hopper", "humanoid"}
+    # REDQ's rows carry the eager limit (its near-empty twin ran the same ops); DrQ-v2's do not
+    assert all(r["over_eager_limit"] > 0 and r["official_over_eager_limit"] is None
+               for r in rows if r["bench"] == "redq" and "same_as" not in r)
+    assert not any("over_eager_limit" in r for r in rows if r["bench"] == "drqv2")
 
 
 def _child(ours: float, theirs: float, glibc_theirs: float, by_round: float) -> tuple[dict, dict]:
