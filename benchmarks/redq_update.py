@@ -254,18 +254,20 @@ def measure(rounds: int = 7, min_updates: int = 40, quick: bool = False, progres
             flops = {k: v / 20 for k, v in flops.items()}  # per gradient update
             ops = {"redq": roofline.op_count(lambda: ours.update(replay, 0)),
                    "near_empty": roofline.op_count(lambda: empty.update(replay, 0))}
-            if ops["redq"] != ops["near_empty"]:  # not the same ops: its time bounds nothing
-                fixed = None
+            same_ops = ops["redq"] == ops["near_empty"]  # else its time bounds nothing
+            fixed_s = fixed if same_ops else None
             gemm = roofline.gemm_rates(gemms(obs_dim, action_dim), repeats=3 if quick else 10)
-            row["roofline"] = {"gemm": gemm, "ops_per_call": ops, "fixed_s": fixed and [round(f, 6) for f in fixed],
-                               "redq": roofline.limit(flops, [], gemm, best("redq"), fixed_s=fixed and min(fixed))}
+            row["roofline"] = {"gemm": gemm, "ops_per_call": ops,
+                               "fixed_s": [round(f, 6) for f in fixed] if same_ops else None,
+                               "redq": roofline.limit(flops, [], gemm, best("redq"),
+                                                      fixed_s=min(fixed) if same_ops else None)}
             if "official" in learning:
                 off = learning["official"][0]
                 off_flops = {k: v / 20 for k, v in roofline.count_flops(lambda: off.update(None, 0)).items()}
                 row["roofline"]["official"] = roofline.limit(off_flops, [], gemm, best("official"))
             row["roofline"]["by_round"] = roofline.by_round(
                 flops, rates, [t[0] for t in times["redq"]],
-                official_s=[t[0] for t in times["official"]] if "official" in times else None, fixed_s=fixed)
+                official_s=[t[0] for t in times["official"]] if "official" in times else None, fixed_s=fixed_s)
             if progress is not None:
                 progress(f"{shape} roofline by round", roofline.medians(row["roofline"]["by_round"]))
             row["profile_redq"] = roofline.profile_rows(lambda: ours.update(replay, 0))
