@@ -31,12 +31,16 @@ from harness import provenance
 
 SIZES: dict[str, dict[str, dict[str, int]]] = {
     # The benches' own rounds, without the compiled variants (quick=True): their compilation adds
-    # about 1 (REDQ) and 2 (DrQ-v2) minutes an ISA to the 2.5 and 1.8 these take on this project's
+    # about 1 (REDQ) and 2 (DrQ-v2) minutes an ISA to the 2.5-3.2 and 1.8 these take on this project's
     # 2-core EPYC (from the full benches' times), which two ISAs could not spare in a loan.
     "loan": {"redq": {"rounds": 7, "min_updates": 40}, "drqv2": {"rounds": 3, "repeats": 2}},
     "tiny": {"redq": {"rounds": 1, "min_updates": 2}, "drqv2": {"rounds": 1, "repeats": 1}},
 }
 CHECKOUTS = {official.DRQV2_ENV: "drqv2", official.REDQ_ENV: "REDQ"}
+# The ``roofline.by_round`` ratios each margins row carries, as their medians; EAGER only where the
+# bench timed the eager limit (REDQ's).
+BOUNDS = ("over_limit", "over_kernel_floor", "official_over_limit", "official_over_kernel_floor")
+EAGER = ("over_eager_limit", "official_over_eager_limit")
 
 
 def cpu_facts() -> dict[str, Any]:
@@ -118,13 +122,7 @@ def margins(bench: str, result: dict[str, Any]) -> list[dict[str, Any]]:
                 "speedup": round(theirs / mine, 2) if theirs and mine else None,
                 "speedup_round_by_round": _median(t.get(f"official_over_{ours}_rounds")),
                 "speedup_vs_official_as_run": round(theirs_glibc / mine, 2) if theirs_glibc and mine else None,
-                "over_limit": _median(by_round.get("over_limit")),
-                "over_kernel_floor": _median(by_round.get("over_kernel_floor")),
-                "official_over_limit": _median(by_round.get("official_over_limit")),
-                "official_over_kernel_floor": _median(by_round.get("official_over_kernel_floor")),
-                **({"over_eager_limit": _median(by_round.get("over_eager_limit")),
-                    "official_over_eager_limit": _median(by_round.get("official_over_eager_limit"))}
-                   if "eager_limit_s" in by_round else {}),
+                **{k: _median(by_round.get(k)) for k in BOUNDS + (EAGER if "eager_limit_s" in by_round else ())},
             })
     return rows
 
